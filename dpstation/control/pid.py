@@ -1,0 +1,143 @@
+"""Nonlinear PID in the reference-parallel frame, Eqs. (4.3)-(4.8), (4.28), and tuning.
+
+    e      = R^T(psi_d) (eta - eta_d)                                   (4.3)
+    nu~    = nu - R^T(psi) eta_d_dot                                    (4.4)
+    z_dot  = e                                                          (4.5)
+    tau    = -R_e^T Kp e - R_e^T Kp3 f(e) - Kd nu~ - Kd3 d(nu~) - R_e^T Ki z   (4.6), (4.31)
+    R_e    = R(psi - psi_d)                                             (4.7)
+    f(e)   = e^3 elementwise (4.8),   d(nu~) = nu~^3 elementwise        (4.28)
+
+The heading component of ``e`` is wrapped to [-pi, pi) so that a setpoint across
+north does not send the vessel the long way round.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True)
+def pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, out):
+    """Control law (4.6) with cubic terms (4.8), (4.28) for one vessel.
+
+    Parameters
+    ----------
+    e : (3,) deviation in the reference-parallel frame (4.3).
+    nu_t : (3,) velocity deviation in BODY (4.4).
+    z : (3,) integrator state (4.5).
+    psi_e : psi - psi_d [rad], defines R_e (4.7).
+    kp, kd, ki : (3, 3) gain matrices.
+    kp3, kd3 : (3,) diagonals of the cubic gains.
+    out : (3,) receives tau_PID in BODY.
+    """
+    c = np.cos(psi_e)
+    s = np.sin(psi_e)
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    # g = Kp e + Kp3 f(e) + Ki z, in the reference-parallel frame
+    for i in range(3):
+        acc = kp3[i] * e[i] * e[i] * e[i]
+        for j in range(3):
+            acc += kp[i, j] * e[j] + ki[i, j] * z[j]
+        if i == 0:
+            g0 = acc
+        elif i == 1:
+            g1 = acc
+        else:
+            g2 = acc
+    # R_e^T g with R_e = R(psi_e)
+    out[0] = -(c * g0 + s * g1)
+    out[1] = -(-s * g0 + c * g1)
+    out[2] = -g2
+    for i in range(3):
+        acc = kd3[i] * nu_t[i] * nu_t[i] * nu_t[i]
+        for j in range(3):
+            acc += kd[i, j] * nu_t[j]
+        out[i] -= acc
+
+
+def lyapunov_1dof(m: float, kp: float, kp3: float, e: np.ndarray, nu: np.ndarray) -> np.ndarray:
+    """Lyapunov function (4.14): V = M nu^2 / 2 + (Kp + Kp3 e^2 / 2) e^2 / 2, per DOF."""
+    return 0.5 * m * nu**2 + 0.5 * (kp + 0.5 * kp3 * e**2) * e**2
+
+
+# ---------------------------------------------------------------- tuning (4.41)-(4.51)
+
+
+def natural_frequency(kp: float, m: float) -> float:
+    """Eq. (4.41): w_n = sqrt(Kp / m)."""
+    return float(np.sqrt(kp / m))
+
+
+def damping_ratio(kp: float, kd: float, m: float, d: float) -> float:
+    """Eq. (4.42): zeta = (d + Kd) / (2 sqrt(m Kp))."""
+    return float((d + kd) / (2.0 * np.sqrt(m * kp)))
+
+
+def kp_from(wn: float, m):
+    """Eq. (4.43): Kp = w_n^2 m."""
+    return wn**2 * np.asarray(m)
+
+
+def kd_from(wn: float, zeta: float, m, d=0.0):
+    """Eq. (4.44): Kd = 2 zeta w_n m - d (Chapter 7 drops ``- d``: pass d = 0)."""
+    return 2.0 * zeta * wn * np.asarray(m) - np.asarray(d)
+
+
+def ki_from(wn: float, m):
+    """Eq. (4.45): Ki = w_n / 10 Kp = w_n^3 / 10 m."""
+    return wn**3 / 10.0 * np.asarray(m)
+
+
+def bandwidth_from_wn(wn: float, zeta: float) -> float:
+    """Eq. (4.46): closed-loop -3 dB bandwidth from w_n and zeta."""
+    return float(wn * np.sqrt(1.0 - 2.0 * zeta**2 + np.sqrt(4.0 * zeta**4 - 4.0 * zeta**2 + 2.0)))
+
+
+def wn_from_bandwidth(wb: float, zeta: float) -> float:
+    """Eq. (4.47) (and (4.48) for zeta = 1): w_n from the bandwidth."""
+    return float(wb / np.sqrt(1.0 - 2.0 * zeta**2 + np.sqrt(4.0 * zeta**4 - 4.0 * zeta**2 + 2.0)))
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of (4.6); matrices 3x3, cubic gains as diagonals."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+    ki: np.ndarray
+    kp3: np.ndarray
+    kd3: np.ndarray
+
+
+def chapter7_gains(
+    M: np.ndarray,
+    D: np.ndarray,
+    wn: float = 0.1,
+    zeta: float = 1.5,
+    ki_wn: float | None = None,
+    gamma_p: float = 0.0,
+    gamma_d: float = 0.0,
+    subtract_damping: bool = False,
+) -> PIDGains:
+    """The Chapter 7 tuning (Section 7.1.1).
+
+    Kp = w_n^2 M (4.43); Kd = 2 zeta w_n M (4.44 without ``- D``, as Chapter 7);
+    Ki = ki_wn^3 / 10 M (4.45; ki_wn = w_n for PID, 0.03 for AFF);
+    Kp3 = gamma_p Kp (4.50); Kd3 = gamma_d Kd (4.51) (0.2 and 5 in Chapter 7).
+    """
+    M = np.asarray(M, dtype=float)
+    kp = kp_from(wn, M)
+    kd = kd_from(wn, zeta, M, D if subtract_damping else 0.0)
+    ki = ki_from(wn if ki_wn is None else ki_wn, M)
+    return PIDGains(
+        kp=kp,
+        kd=kd,
+        ki=ki,
+        kp3=gamma_p * np.diag(kp).copy(),
+        kd3=gamma_d * np.diag(kd).copy(),
+    )

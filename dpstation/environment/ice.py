@@ -1,0 +1,93 @@
+"""Ice loads in BODY coordinates, as the thesis applies them.
+
+(a) The step impact of Section 5.4, Eqs. (5.1)-(5.2):
+
+    tau_ice(F_I, theta, p) = -[F cos(theta), F sin(theta), F (x sin(theta) - y cos(theta))]
+    tau_disturbance(t)     = tau_ice  if t >= t_I else 0
+
+with ``p = [x_I - x_g, y_I]`` the point of impact w.r.t. CG and ``theta`` the
+angle of impact (clockwise from the bow, like heading).
+
+(b) The "varying ice-inspired" load of Section 7.1.1: band-limited white noise
+times a gain plus an offset, active between an on and an off time. The thesis
+does not give the noise's bandwidth; we use white noise through a critically
+damped second-order low-pass ``w_b^2 / (s + w_b)^2`` scaled to unit variance,
+so ``gain`` is the load's standard deviation and the load is smooth (its jerk
+is finite, so it does not by itself trip the jerk trigger of Algorithm 6.2).
+Default ``w_b = 1.0 rad/s`` (see ``docs/models.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm, solve_continuous_lyapunov
+
+
+def impact_force(f_i: float, theta: float, p: tuple[float, float] | np.ndarray) -> np.ndarray:
+    """BODY force/moment of an impact, Eq. (5.1) of Section 5.4.
+
+    Parameters
+    ----------
+    f_i : magnitude of the impact force [N].
+    theta : angle of impact theta_AoI [rad].
+    p : point of impact w.r.t. CG, [x, y] in BODY [m].
+
+    Returns
+    -------
+    (3,) [X, Y, N] in N, N, N m.
+    """
+    x, y = float(p[0]), float(p[1])
+    c, s = np.cos(theta), np.sin(theta)
+    return -np.array([f_i * c, f_i * s, f_i * (x * s - y * c)])
+
+
+@dataclass(frozen=True)
+class StepImpact:
+    """A constant load switched on at ``t_impact``, Eq. (5.2)."""
+
+    force: float = 0.0
+    theta: float = 0.0
+    point: tuple[float, float] = (0.0, 0.0)
+    t_impact: float = float("inf")
+
+    @property
+    def tau(self) -> np.ndarray:
+        return impact_force(self.force, self.theta, self.point)
+
+
+@dataclass(frozen=True)
+class VaryingIce:
+    """Band-limited-noise ice load of Section 7.1.1, active on [t_on, t_off)."""
+
+    gain: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    t_on: float = float("inf")
+    t_off: float = float("inf")
+    bandwidth: float = 1.0
+
+
+def discrete_ice_noise(bandwidth: float, dt: float):
+    """Exact discretisation of unit-variance noise ``w_b^2/(s+w_b)^2`` of white noise.
+
+    Returns ``(phi, chol, c)`` with x[k+1] = phi x[k] + chol @ n[k], y = c @ x and
+    stationary var(y) = 1.
+    """
+    wb = bandwidth
+    a = np.array([[0.0, 1.0], [-(wb**2), -2.0 * wb]])
+    b = np.array([[0.0], [1.0]])
+    p = solve_continuous_lyapunov(a, -b @ b.T)
+    c = np.array([wb**2, 0.0])
+    c = c / np.sqrt(c @ p @ c)
+    n = 2
+    big = np.zeros((2 * n, 2 * n))
+    big[:n, :n] = -a
+    big[:n, n:] = b @ b.T
+    big[n:, n:] = a.T
+    e = expm(big * dt)
+    phi = e[n:, n:].T
+    qd = phi @ e[:n, n:]
+    qd = 0.5 * (qd + qd.T)
+    chol = np.linalg.cholesky(qd)
+    return phi, chol, c

@@ -1,0 +1,34 @@
+"""The thesis' "generalized-force" actuator: first-order lag (2.1) and saturation (2.2).
+
+    tau_dot = -A (tau - tau_c),  A = diag(1/T1, 1/T2, 1/T3)       (2.1)
+    tau     = clip(tau, tau_min, tau_max)                           (2.2)
+
+The saturation acts on the lag's state (a thruster cannot store thrust beyond
+its capacity), so there is no wind-up when the demand comes back inside the
+envelope. The envelope is Table B.0.3, asymmetric in surge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Table B.0.3: total available thrust [N, N, N m].
+TAU_MAX_THESIS = (8.6397e5, 7.3256e5, 2.6129e7)
+TAU_MIN_THESIS = (-5.7173e5, -7.3256e5, -2.6129e7)
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Time constants [s] and envelope of the generalized-force actuator."""
+
+    time_constants: tuple[float, float, float] = (10.0, 10.0, 10.0)
+    tau_max: tuple[float, float, float] = TAU_MAX_THESIS
+    tau_min: tuple[float, float, float] = TAU_MIN_THESIS
+
+    def __post_init__(self) -> None:
+        if any(not np.isfinite(t) or t <= 0 for t in self.time_constants):
+            raise ValueError("actuator time constants must be positive")
+        if any(lo >= hi for lo, hi in zip(self.tau_min, self.tau_max, strict=True)):
+            raise ValueError("actuator tau_min must be below tau_max in every DOF")

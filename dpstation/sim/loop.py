@@ -1,0 +1,238 @@
+"""Build kernel parameters from scenarios and run batches of closed loops.
+
+A *row* is one (scenario, strategy, seed) combination; a batch is any list of
+rows. ``simulate`` runs a batch through ``kernel.run_steps`` in chunks, so long
+runs need no full trace unless a log is asked for, and returns per-row metrics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import expm
+
+from dpstation.control.aff import AFBConfig, AFFConfig, tf_to_biquad
+from dpstation.control.pid import chapter7_gains
+from dpstation.environment.ice import discrete_ice_noise, impact_force
+from dpstation.environment.waves import discrete_wave_model, wave_spectrum_params
+from dpstation.model.vessel import D_THESIS, M_THESIS
+from dpstation.sim import kernel
+from dpstation.sim.scenario import DEG, Scenario, StrategySpec
+
+
+@dataclass(frozen=True)
+class Row:
+    """One closed loop: a scenario, one of its strategies and a seed."""
+
+    scenario: Scenario
+    strategy: StrategySpec
+    seed: int
+
+
+def rows_for(scenario: Scenario, seed: int | None = None) -> list[Row]:
+    """Every strategy of ``scenario`` with the scenario's seed (common random numbers)."""
+    sd = scenario.seed if seed is None else seed
+    return [Row(scenario, st, sd) for st in scenario.strategies]
+
+
+def vessel_matrices(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    m = np.array(s.vessel.M, dtype=float) if s.vessel.M else M_THESIS.copy()
+    d = np.array(s.vessel.D, dtype=float) if s.vessel.D else D_THESIS.copy()
+    return m, d
+
+
+@lru_cache(maxsize=64)
+def _plant_discretisation(m_key: tuple, d_key: tuple, t_key: tuple, dt: float):
+    """Exact ZOH discretisation of x = [nu; tau], u = [tau_c; tau_env].
+
+    nu_dot = M^-1 (tau + tau_env - D nu), tau_dot = (tau_c - tau) / T (Eqs. (4.2), (2.1)).
+    """
+    m = np.array(m_key).reshape(3, 3)
+    d = np.array(d_key).reshape(3, 3)
+    m_inv = np.linalg.inv(m)
+    t_inv = np.diag(1.0 / np.array(t_key))
+    a = np.zeros((6, 6))
+    a[:3, :3] = -m_inv @ d
+    a[:3, 3:] = m_inv
+    a[3:, 3:] = -t_inv
+    b = np.zeros((6, 6))
+    b[3:, :3] = t_inv
+    b[:3, 3:] = m_inv
+    big = np.zeros((12, 12))
+    big[:6, :6] = a
+    big[:6, 6:] = b
+    e = expm(big * dt)
+    return e[:6, :6], e[:6, 6:]
+
+
+def _row_params(row: Row) -> dict[str, np.ndarray]:
+    s, st = row.scenario, row.strategy
+    dt = s.dt
+    m, d = vessel_matrices(s)
+    phi, gam = _plant_discretisation(tuple(m.ravel()), tuple(d.ravel()),
+                                     tuple(s.actuator.time_constants), dt)
+    g = chapter7_gains(m, d, wn=st.pid.wn, zeta=st.pid.zeta, ki_wn=st.pid.ki_wn,
+                       gamma_p=st.pid.gamma_p, gamma_d=st.pid.gamma_d,
+                       subtract_damping=st.pid.subtract_damping)
+    aff = AFFConfig(enabled=st.aff.enabled, delay=st.aff.delay, mass_factor=st.aff.mass_factor,
+                    damping_factor=st.aff.damping_factor, diagonal=st.aff.diagonal)
+    m_bar, d_bar = aff.matrices(m, d)
+    afb = AFBConfig(kind=st.afb.kind, gain=st.afb.gain, t_m=st.afb.t_m, w_n=st.afb.w_n,
+                    zeta=st.afb.zeta, added_mass=st.afb.added_mass, delta_k=st.afb.delta_k)
+    # waves, Eq. (2.1)
+    w = s.waves
+    if w.enabled:
+        lam, sigma = wave_spectrum_params(w.hs, w.w0, w.gamma)
+        wphi, wchol, wc = discrete_wave_model(lam, w.w0, sigma, dt)
+        wgain = np.array(w.gain)
+    else:
+        wphi, wchol, wc = np.eye(2), np.zeros((2, 2)), np.zeros(2)
+        wgain = np.zeros(3)
+    # ice
+    si = s.ice.step
+    if si.enabled:
+        ice_tau = impact_force(si.force, si.angle_deg * DEG, si.point)
+        ice_t = si.time
+    else:
+        ice_tau, ice_t = np.zeros(3), np.inf
+    vi = s.ice.varying
+    iphi, ichol, ic = discrete_ice_noise(vi.bandwidth, dt)
+    # predictive pulse (5.9), oracle mode: the impact of ice.step is known
+    pr = st.predictive
+    if pr.enabled and si.enabled:
+        pred = -impact_force(pr.gamma_f * si.force, si.angle_deg * DEG, si.point)
+        if abs(pred[2]) < pr.moment_threshold:
+            pred[2] = 0.0  # Section 5.4.2: withhold a small predicted moment
+        pred_t0, pred_t1 = si.time - pr.gamma_t, si.time
+    else:
+        pred, pred_t0, pred_t1 = np.zeros(3), np.inf, np.inf
+    ref = s.reference
+    return dict(
+        phi=phi, gam=gam, m_inv=np.linalg.inv(m), d=d,
+        tau_max=np.array(s.actuator.tau_max), tau_min=np.array(s.actuator.tau_min),
+        kp=g.kp, kd=g.kd, ki=g.ki, kp3=g.kp3, kd3=g.kd3,
+        aff_gain=np.array(1.0 if aff.enabled else 0.0), m_bar=m_bar, d_bar=d_bar,
+        delay=np.array(int(round(aff.delay / dt)), dtype=np.int64),
+        afb_km=afb.k_m(), afb_c=afb.biquad(dt),
+        ref_order=np.array(1 if ref.model == "first_order" else 3, dtype=np.int64),
+        ref_t=np.array(ref.time_constant), ref_w=np.array(ref.w), ref_zeta=np.array(ref.zeta),
+        ref_vmax=np.array(ref.v_max), ref_amax=np.array(ref.a_max),
+        wave_phi=np.broadcast_to(wphi, (3, 2, 2)), wave_chol=np.broadcast_to(wchol, (3, 2, 2)),
+        wave_c=np.broadcast_to(wc, (3, 2)), wave_gain=wgain,
+        ice_tau=ice_tau, ice_t=np.array(ice_t),
+        icev_gain=np.array(vi.gain) if vi.enabled else np.zeros(3),
+        icev_offset=np.array(vi.offset) if vi.enabled else np.zeros(3),
+        icev_on=np.array(vi.t_on if vi.enabled else np.inf),
+        icev_off=np.array(vi.t_off if vi.enabled else np.inf),
+        icev_phi=iphi, icev_chol=ichol, icev_c=ic,
+        sine_amp=np.array(s.sine.amplitude), sine_w=np.array(s.sine.w),
+        pred_tau=pred, pred_t0=np.array(pred_t0), pred_t1=np.array(pred_t1),
+        iso_c=tf_to_biquad([1.0, 0.0], [1.0, s.metrics.iso_highpass], dt),
+        div_limit=np.array(s.metrics.divergence_limit),
+    )
+
+
+def build_params(rows: Sequence[Row]) -> kernel.Params:
+    """Stack per-row parameters into the kernel's batched :class:`kernel.Params`."""
+    if not rows:
+        raise ValueError("no rows to simulate")
+    dts = {r.scenario.dt for r in rows}
+    if len(dts) != 1:
+        raise ValueError(f"all rows of a batch must share dt, got {sorted(dts)}")
+    per = [_row_params(r) for r in rows]
+    return kernel.Params(**{
+        k: np.ascontiguousarray(np.stack([np.asarray(p[k]) for p in per]))
+        for k in kernel.Params._fields
+    })
+
+
+def seed_state(seed: int) -> np.uint64:
+    """The kernel's per-row RNG state, derived from a numpy SeedSequence."""
+    return np.random.SeedSequence(seed).generate_state(1, dtype=np.uint64)[0]
+
+
+def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
+    """Vessel at rest at the origin, setpoint from the scenario, filters empty."""
+    n = len(rows)
+    nbuf = int(params.delay.max()) + 1
+    eta_r = np.array([[*r.scenario.reference.setpoint, r.scenario.reference.heading_deg * DEG]
+                      for r in rows])
+    z3 = lambda: np.zeros((n, 3))  # noqa: E731
+    return kernel.State(
+        eta=z3(), nu=z3(), tau=z3(), z=z3(), eta_r=eta_r, eta_d=z3(), v_d=z3(), a_d=z3(),
+        wave_x=np.zeros((n, 3, 2)), icev_x=np.zeros((n, 3, 2)),
+        rng=np.array([seed_state(r.seed) for r in rows], dtype=np.uint64),
+        buf=np.zeros((n, nbuf, 9)), afb_z=np.zeros((n, 3, 2)), iso_z=np.zeros((n, 3, 2)),
+        ise=z3(), iso=z3(), max_pos=np.zeros(n), diverged=np.zeros(n, dtype=np.int64),
+        tau_c=z3(), tau_env=z3(), tau_ff=z3(),
+    )
+
+
+def copy_state(s: kernel.State) -> kernel.State:
+    return kernel.State(*(a.copy() for a in s))
+
+
+@dataclass
+class BatchResult:
+    """Metrics per row (Section 7.1.7) and, if asked for, the logs."""
+
+    rows: list[Row]
+    ise: np.ndarray  # (n, 3) [m^2 s, m^2 s, rad^2 s]
+    iso: np.ndarray  # (n, 3) ISO of high-pass-filtered applied thrust
+    max_pos_error: np.ndarray  # (n,) [m]
+    diverged: np.ndarray  # (n,) bool
+    duration: float
+    log: np.ndarray | None  # (n, nlog, NLOG)
+    final_state: kernel.State
+
+    def names(self) -> list[str]:
+        return [r.strategy.name for r in self.rows]
+
+
+def simulate(
+    rows: Sequence[Row],
+    *,
+    log: bool = False,
+    chunk_steps: int = 2000,
+    progress: Callable[[int], None] | None = None,
+) -> BatchResult:
+    """Run ``rows`` for their scenario's duration.
+
+    Parameters
+    ----------
+    rows : the batch; all rows share ``dt`` and ``duration`` is the longest.
+    log : keep a per-sample log at the scenario's ``log_interval``.
+    chunk_steps : steps per kernel call (bounds the time between progress calls).
+    progress : called with the number of steps done after each chunk.
+    """
+    rows = list(rows)
+    params = build_params(rows)
+    state = initial_state(rows, params)
+    dt = rows[0].scenario.dt
+    duration = max(r.scenario.duration for r in rows)
+    nsteps = int(round(duration / dt))
+    every = max(1, int(round(rows[0].scenario.log_interval / dt)))
+    chunk = max(every, (chunk_steps // every) * every)
+    n = len(rows)
+    out_log = np.zeros((n, (nsteps + every - 1) // every, kernel.NLOG)) if log else None
+    empty = np.zeros((n, 0, kernel.NLOG))
+    k = 0
+    while k < nsteps:
+        m = min(chunk, nsteps - k)
+        if out_log is not None:
+            r0 = k // every
+            buf = np.zeros((n, (m + every - 1) // every, kernel.NLOG))
+            kernel.run_steps(params, state, k, m, dt, buf, every)
+            out_log[:, r0:r0 + buf.shape[1]] = buf
+        else:
+            kernel.run_steps(params, state, k, m, dt, empty, every)
+        k += m
+        if progress is not None:
+            progress(m)
+    return BatchResult(
+        rows=rows, ise=state.ise.copy(), iso=state.iso.copy(), max_pos_error=state.max_pos.copy(),
+        diverged=state.diverged.astype(bool), duration=duration, log=out_log, final_state=state,
+    )

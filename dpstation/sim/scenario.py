@@ -1,0 +1,351 @@
+"""Scenario files: TOML in, validated frozen dataclasses out.
+
+Every section is a dataclass; its fields say the type, and ``metadata`` carries
+the constraints. The loader rejects unknown keys, wrong types, NaN/inf and
+values outside their range with a :class:`ScenarioError` that names the file and
+the dotted key. ``--set a.b=value`` overrides go through the same checks.
+See ``docs/scenarios.md`` for the format.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+DEG = math.pi / 180.0
+
+
+class ScenarioError(ValueError):
+    """A scenario file or override is invalid; the message names file and key."""
+
+
+def _f(default=None, *, gt=None, ge=None, le=None, choices=None, doc=""):
+    """Field with constraints; ``default=None`` means required (for scalars)."""
+    md = {"gt": gt, "ge": ge, "le": le, "choices": choices, "doc": doc}
+    if isinstance(default, (list, dict)):
+        raise TypeError("use tuples for defaults")
+    if dataclasses.is_dataclass(default):
+        return field(default_factory=lambda: default, metadata=md)
+    return field(default=default, metadata=md)
+
+
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class VesselSpec:
+    """Override M and D of Appendix B (rows of 3x3); empty means the thesis' values."""
+
+    M: tuple[Vec3, ...] = _f(())
+    D: tuple[Vec3, ...] = _f(())
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    time_constants: Vec3 = _f((10.0, 10.0, 10.0), gt=0, doc="T of Eq. (2.1) [s]")
+    tau_max: Vec3 = _f((8.6397e5, 7.3256e5, 2.6129e7), gt=0, doc="Table B.0.3 [N, N, N m]")
+    tau_min: Vec3 = _f((-5.7173e5, -7.3256e5, -2.6129e7), le=0, doc="Table B.0.3")
+
+
+@dataclass(frozen=True)
+class WavesSpec:
+    enabled: bool = _f(True)
+    hs: float = _f(2.4, gt=0, doc="significant wave height [m]")
+    w0: float = _f(1.1, gt=0, doc="modal frequency [rad/s]")
+    gamma: float = _f(3.3, ge=1, doc="JONSWAP peakedness")
+    gain: Vec3 = _f((3.0e5, 3.0e5, 6.0e6), ge=0, doc="K of tau_wave = K h(s) w")
+
+
+@dataclass(frozen=True)
+class StepIceSpec:
+    enabled: bool = _f(False)
+    force: float = _f(0.0, ge=0, doc="F_I [N]")
+    point: Vec2 = _f((0.0, 0.0), doc="point of impact w.r.t. CG, BODY [m]")
+    angle_deg: float = _f(0.0, doc="angle of impact theta_AoI [deg]")
+    time: float = _f(0.0, ge=0, doc="t_I [s]")
+
+
+@dataclass(frozen=True)
+class VaryingIceSpec:
+    enabled: bool = _f(False)
+    gain: Vec3 = _f((0.0, 0.0, 0.0), ge=0, doc="std of the load [N, N, N m]")
+    offset: Vec3 = _f((0.0, 0.0, 0.0), doc="mean of the load [N, N, N m]")
+    t_on: float = _f(0.0, ge=0)
+    t_off: float = _f(0.0, ge=0)
+    bandwidth: float = _f(1.0, gt=0, doc="noise corner frequency [rad/s]")
+
+
+@dataclass(frozen=True)
+class IceSpec:
+    step: StepIceSpec = _f(StepIceSpec())
+    varying: VaryingIceSpec = _f(VaryingIceSpec())
+
+
+@dataclass(frozen=True)
+class SineSpec:
+    """A sinusoidal test load (frequency-response checks)."""
+
+    amplitude: Vec3 = _f((0.0, 0.0, 0.0), ge=0)
+    w: float = _f(0.0, ge=0)
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    model: str = _f("first_order", choices=("first_order", "third_order"))
+    setpoint: Vec2 = _f((0.0, 0.0), doc="[north, east] [m]")
+    heading_deg: float = _f(0.0)
+    time_constant: Vec3 = _f((20.0, 20.0, 20.0), gt=0, doc="first-order LP [s]")
+    w: Vec3 = _f((0.1, 0.1, 0.1), gt=0, doc="third-order natural frequency [rad/s]")
+    zeta: Vec3 = _f((1.0, 1.0, 1.0), gt=0)
+    v_max: Vec3 = _f((0.5, 0.5, 0.0175), gt=0, doc="speed limit [m/s, m/s, rad/s]")
+    a_max: Vec3 = _f((0.05, 0.05, 0.002), gt=0, doc="acceleration limit (3rd order)")
+
+
+@dataclass(frozen=True)
+class MetricsSpec:
+    iso_highpass: float = _f(0.3, gt=0, doc="cut-off of the ISO high-pass [rad/s]")
+    divergence_limit: float = _f(1000.0, gt=0, doc="position error that flags divergence [m]")
+
+
+@dataclass(frozen=True)
+class PIDSpec:
+    wn: float = _f(0.1, gt=0, doc="natural frequency (4.41) [rad/s]")
+    zeta: float = _f(1.5, gt=0, doc="relative damping (4.42)")
+    ki_wn: float = _f(0.1, ge=0, doc="Ki = ki_wn^3/10 M (4.45); 0.03 for AFF (Sec. 7.1.1)")
+    gamma_p: float = _f(0.0, ge=0, doc="Kp3 = gamma_p Kp (4.50)")
+    gamma_d: float = _f(0.0, ge=0, doc="Kd3 = gamma_d Kd (4.51)")
+    subtract_damping: bool = _f(False, doc="Kd = 2 zeta wn M - D (4.44) instead of Chapter 7")
+
+
+@dataclass(frozen=True)
+class AFFSpec:
+    enabled: bool = _f(False)
+    delay: float = _f(0.1, ge=0, doc="measurement delay delta [s]")
+    mass_factor: float = _f(1.0, gt=0)
+    damping_factor: float = _f(1.0, ge=0)
+    diagonal: bool = _f(False, doc="diagonal M and D (Section 7.2 form)")
+
+
+@dataclass(frozen=True)
+class AFBSpec:
+    kind: str = _f("none", choices=("none", "constant", "lowpass", "notch", "reshape"))
+    gain: Vec3 = _f((0.0, 0.0, 0.0), ge=0)
+    t_m: float = _f(5.0, gt=0)
+    w_n: float = _f(1.1, gt=0)
+    zeta: float = _f(0.2, gt=0)
+    added_mass: tuple[float, float, float, float] = _f((0.0, 0.0, 0.0, 0.0))
+    delta_k: Vec2 = _f((0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class PredictiveSpec:
+    """Predictive pulse (5.9) in the thesis' oracle mode: the impact of ``ice.step`` is known."""
+
+    enabled: bool = _f(False)
+    gamma_t: float = _f(2.5, ge=0, doc="t_p = t_I - gamma_t [s]")
+    gamma_f: float = _f(2.25, ge=0, doc="F_p = gamma_f F_I")
+    moment_threshold: float = _f(0.0, ge=0, doc="withhold N_p when |N_p| below this [N m]")
+
+
+@dataclass(frozen=True)
+class StrategySpec:
+    name: str = _f(None)
+    pid: PIDSpec = _f(PIDSpec())
+    aff: AFFSpec = _f(AFFSpec())
+    afb: AFBSpec = _f(AFBSpec())
+    predictive: PredictiveSpec = _f(PredictiveSpec())
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = _f(None)
+    title: str = _f("")
+    description: str = _f("")
+    reference_table: str = _f("", doc="thesis table this scenario reproduces")
+    seed: int = _f(1, ge=0)
+    duration: float = _f(700.0, gt=0, doc="[s]")
+    dt: float = _f(0.05, gt=0, le=1.0, doc="control and integration step [s]")
+    log_interval: float = _f(0.5, gt=0, doc="[s] between logged samples")
+    vessel: VesselSpec = _f(VesselSpec())
+    actuator: ActuatorSpec = _f(ActuatorSpec())
+    waves: WavesSpec = _f(WavesSpec())
+    ice: IceSpec = _f(IceSpec())
+    sine: SineSpec = _f(SineSpec())
+    reference: ReferenceSpec = _f(ReferenceSpec())
+    metrics: MetricsSpec = _f(MetricsSpec())
+    strategies: tuple[StrategySpec, ...] = _f(())
+    baseline: str = _f("PID", doc="strategy the ratio tables divide by")
+
+
+# ------------------------------------------------------------------ generic loader
+
+
+def _check_number(x: Any, where: str, md: dict, integer: bool = False) -> float | int:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise ScenarioError(f"{where}: expected a number, got {type(x).__name__} {x!r}")
+    if integer and not (isinstance(x, int) or float(x).is_integer()):
+        raise ScenarioError(f"{where}: expected an integer, got {x!r}")
+    if not math.isfinite(x):
+        raise ScenarioError(f"{where}: must be finite, got {x!r}")
+    if md.get("gt") is not None and not x > md["gt"]:
+        raise ScenarioError(f"{where}: must be > {md['gt']}, got {x!r}")
+    if md.get("ge") is not None and not x >= md["ge"]:
+        raise ScenarioError(f"{where}: must be >= {md['ge']}, got {x!r}")
+    if md.get("le") is not None and not x <= md["le"]:
+        raise ScenarioError(f"{where}: must be <= {md['le']}, got {x!r}")
+    return int(x) if integer else float(x)
+
+
+def _convert(tp: Any, x: Any, where: str, md: dict) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(x, dict):
+            raise ScenarioError(f"{where}: expected a table, got {type(x).__name__}")
+        return _build(tp, x, where)
+    if tp is bool:
+        if not isinstance(x, bool):
+            raise ScenarioError(f"{where}: expected true or false, got {x!r}")
+        return x
+    if tp is float:
+        return _check_number(x, where, md)
+    if tp is int:
+        return _check_number(x, where, md, integer=True)
+    if tp is str:
+        if not isinstance(x, str):
+            raise ScenarioError(f"{where}: expected a string, got {type(x).__name__} {x!r}")
+        if md.get("choices") and x not in md["choices"]:
+            raise ScenarioError(f"{where}: must be one of {list(md['choices'])}, got {x!r}")
+        return x
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(x, (list, tuple)):
+            raise ScenarioError(f"{where}: expected a list, got {type(x).__name__} {x!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{where}[{i}]", md) for i, v in enumerate(x))
+        if len(x) != len(args):
+            raise ScenarioError(f"{where}: expected {len(args)} values, got {len(x)}")
+        return tuple(_convert(a, v, f"{where}[{i}]", md) for i, (a, v) in
+                     enumerate(zip(args, x, strict=True)))
+    if isinstance(tp, types.UnionType):
+        raise ScenarioError(f"{where}: unsupported type")
+    raise ScenarioError(f"{where}: unsupported type {tp}")
+
+
+def _build(cls: type, data: dict, where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise ScenarioError(
+            f"unknown key {prefix}{unknown[0]} (allowed: {', '.join(sorted(fields))})"
+        )
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{where}.{name}" if where else name
+        if name in data:
+            kwargs[name] = _convert(hints[name], data[name], key, dict(f.metadata))
+        elif f.default is None and f.default_factory is dataclasses.MISSING:
+            raise ScenarioError(f"missing required key {key}")
+    return cls(**kwargs)
+
+
+def _validate(s: Scenario) -> None:
+    names = [st.name for st in s.strategies]
+    if not names:
+        raise ScenarioError("strategies: at least one [[strategies]] table is required")
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"strategies: names must be unique, got {names}")
+    if s.baseline not in names:
+        raise ScenarioError(f"baseline: {s.baseline!r} is not one of the strategies {names}")
+    if s.log_interval < s.dt:
+        raise ScenarioError("log_interval: must be >= dt")
+    v = s.ice.varying
+    if v.enabled and v.t_off < v.t_on:
+        raise ScenarioError("ice.varying.t_off: must be >= ice.varying.t_on")
+    for key, rows in (("vessel.M", s.vessel.M), ("vessel.D", s.vessel.D)):
+        if rows and len(rows) != 3:
+            raise ScenarioError(f"{key}: expected 3 rows of 3, got {len(rows)} rows")
+
+
+def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
+    """Build and validate a :class:`Scenario`; errors name ``source`` and the key."""
+    try:
+        s = _build(Scenario, data, "")
+        _validate(s)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+    return s
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``dotted.key=value`` with the value in TOML syntax (bare words are strings)."""
+    if "=" not in text:
+        raise ScenarioError(f"--set {text!r}: expected dotted.key=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ScenarioError(f"--set {text!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key, value
+
+
+def apply_override(data: dict, key: str, value: Any) -> None:
+    """Set ``data[key]`` for a dotted key; ``strategies.NAME.x`` addresses a strategy by name."""
+    parts = key.split(".")
+    node: Any = data
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            match = [s for s in node if isinstance(s, dict) and s.get("name") == part]
+            if not match:
+                names = [s.get("name") for s in node]
+                raise ScenarioError(f"--set {key}: no strategy named {part!r} (have {names})")
+            node = match[0]
+            continue
+        if part not in node:
+            node[part] = {}
+        node = node[part]
+        if not isinstance(node, (dict, list)):
+            raise ScenarioError(f"--set {key}: {'.'.join(parts[: i + 1])} is not a table")
+    if isinstance(node, list):
+        raise ScenarioError(f"--set {key}: cannot replace a strategy; set one of its keys")
+    node[parts[-1]] = value
+
+
+def load_scenario_data(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, override and validate a scenario file."""
+    data = load_scenario_data(path)
+    for text in overrides:
+        key, value = parse_override(text)
+        apply_override(data, key, value)
+    return scenario_from_dict(data, str(path))
+
+
+def to_dict(s: Any) -> Any:
+    """Plain-data view of a scenario (for JSON output and snapshots)."""
+    if dataclasses.is_dataclass(s):
+        return {f.name: to_dict(getattr(s, f.name)) for f in dataclasses.fields(s)}
+    if isinstance(s, tuple):
+        return [to_dict(v) for v in s]
+    return s
