@@ -180,15 +180,18 @@ def _convex_hull(p: np.ndarray) -> np.ndarray:
     def half(seq: list) -> list:
         h: list = []
         for q in seq:
-            while len(h) >= 2 and (
-                (h[-1][0] - h[-2][0]) * (q[1] - h[-2][1]) - (h[-1][1] - h[-2][1]) * (q[0] - h[-2][0])
-            ) <= 0:
+            while len(h) >= 2 and _turn(h[-2], h[-1], q) <= 0:
                 h.pop()
             h.append(q)
         return h
 
     lower, upper = half(pts), half(pts[::-1])
     return np.array(lower[:-1] + upper[:-1], dtype=float)
+
+
+def _turn(o: tuple, a: tuple, b: tuple) -> float:
+    """Cross product (a - o) x (b - o): > 0 for a left turn."""
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
 
 def random_floe_shape(rng: np.random.Generator, area: float, n_min: int, n_max: int) -> np.ndarray:
@@ -313,7 +316,8 @@ class IceField:
         """Random sequential placement, largest floe first, up to the target area."""
         cfg = self.cfg
         L = cfg.domain_half_size
-        target = cfg.concentration * (2 * L) ** 2
+        # Concentration is the ice fraction of the open water around the hull.
+        target = cfg.concentration * ((2 * L) ** 2 - polygon_area(outline(self.hull)))
         diam: list[float] = []
         total = 0.0
         while total < target:

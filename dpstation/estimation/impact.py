@@ -276,9 +276,11 @@ def predict_impacts_body(
     normals = np.column_stack([e[:, 1], -e[:, 0]])  # outward for the outline's order
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
 
-    num = np.einsum("kj,nkj->nk", normals, q[None] - p[:, None])  # > 0: inside edge k
-    den = v @ normals.T  # < 0: moving inwards across edge k
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # Written out elementwise (no BLAS) so a floe gets the same bits in any batch size.
+    nx, ny = normals[None, :, 0], normals[None, :, 1]
+    num = nx * (q[None, :, 0] - p[:, None, 0]) + ny * (q[None, :, 1] - p[:, None, 1])  # > 0: inside
+    den = nx * v[:, None, 0] + ny * v[:, None, 1]  # < 0: moving inwards across edge k
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         s_k = num / den
     entering = den < 0
     exiting = den > 0

@@ -1,0 +1,69 @@
+"""Command line: ``dpstation run | case-study | report | station``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from dpstation.sim.scenario import ScenarioError
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from dpstation.reports.case_study import run_scenario, write_json
+    from dpstation.sim.metrics import format_ratio_table
+    from dpstation.sim.scenario import load_scenario
+
+    scn = load_scenario(args.scenario, args.set or [])
+    out_dir = Path(args.out) if args.out else Path("out") / scn.name
+    out = run_scenario(scn, out_dir, progress=not args.quiet)
+    print(f"{scn.title}  ({scn.duration:g} s, dt {scn.dt:g} s, seed {scn.seed})")
+    print(format_ratio_table(out.metrics, scn.baseline))
+    print(f"wrote {len(out.files)} files to {out_dir}")
+    if args.json:
+        write_json(Path(args.json), out)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_case_study(args: argparse.Namespace) -> int:
+    from dpstation.reports.case_study import case_study
+
+    report = case_study(Path(args.out), progress=not args.quiet)
+    print(report.read_text())
+    print(f"wrote {report}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dpstation", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run every strategy of a scenario file")
+    r.add_argument("scenario", help="scenario TOML file")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. waves.hs=4.0 (repeatable)")
+    r.add_argument("--out", help="output directory (default out/<scenario name>)")
+    r.add_argument("--json", help="write metrics as JSON to this file")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+
+    c = sub.add_parser("case-study", help="reproduce the five cases of Section 7.1")
+    c.add_argument("--out", default="out/case-study", help="output directory")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=_cmd_case_study)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f"dpstation: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

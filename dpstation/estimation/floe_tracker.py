@@ -1,0 +1,261 @@
+"""Multi-target tracker that keeps floe identities across radar scans.
+
+Section 5.2 of the thesis assumes "the radar is implemented with a tracking
+algorithm to tag and distinguish between each incoming ice floe", so that two
+positions ``a``, ``b`` of the same floe at ``t_a``, ``t_b`` give its velocity,
+Eq. (5.8). This module is that tracking algorithm:
+
+- a constant-velocity Kalman filter per track, state ``[north, east, v_n, v_e]``
+  in NED, white-noise acceleration of spectral density ``q``;
+- gating by the squared Mahalanobis distance of the innovation (chi-square,
+  2 degrees of freedom);
+- global nearest neighbour association by ``scipy.optimize.linear_sum_assignment``
+  on the gated Mahalanobis costs;
+- initiation: unassigned detections start tentative tracks, confirmed after
+  ``m_confirm`` hits in their first ``n_confirm`` scans, otherwise dropped;
+- deletion after ``max_misses`` consecutive scans without a hit.
+
+Call :func:`tracker_update` once per radar revolution with the detections of
+that revolution (``Detections.concat`` of the steps of one scan); each
+detection is associated and filtered at its own time, and all tracks are then
+propagated to ``t``. A "miss" is one scan without a hit.
+
+The measured point is the floe's closest point to the radar (Section 5.2),
+which slides along the floe outline as the geometry changes; the floor
+``sigma_min`` of the measurement noise absorbs part of that.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from dpstation.sensors.radar import Detections
+
+_BIG = 1.0e9
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tracker parameters.
+
+    Parameters
+    ----------
+    q : white-noise acceleration spectral density [m^2/s^3].
+    sigma_range, sigma_bearing : radar noise [m], [rad] (as ``RadarConfig``).
+    sigma_min : floor of the position noise per axis [m] (closest-point sliding).
+    sigma_v0 : initial velocity standard deviation of a new track [m/s].
+    v0 : initial velocity of a new track, NED [m/s] (e.g. a known ice drift).
+    gate_chi2 : gate on the squared Mahalanobis distance (13.8: 99.9 %, 2 dof).
+    m_confirm, n_confirm : confirm after M hits in the first N scans.
+    max_misses : delete a track after this many consecutive missed scans.
+    """
+
+    q: float = 1e-3
+    sigma_range: float = 0.5
+    sigma_bearing: float = float(np.radians(0.3))
+    sigma_min: float = 0.5
+    sigma_v0: float = 1.5
+    v0: tuple[float, float] = (0.0, 0.0)
+    gate_chi2: float = 13.8
+    m_confirm: int = 3
+    n_confirm: int = 4
+    max_misses: int = 3
+
+
+@dataclass(frozen=True)
+class TrackerState:
+    """All tracks at time ``t`` (arrays with one row per track).
+
+    Attributes
+    ----------
+    t : time of the estimates [s].
+    ids : (n,) track ids (never reused).
+    x : (n, 4) ``[north, east, v_n, v_e]``; P : (n, 4, 4) covariances.
+    hits : (n,) number of scans with a hit; age : (n,) scans since birth (>= 1).
+    misses : (n,) consecutive scans without a hit.
+    confirmed : (n,) bool.
+    next_id : next track id.
+    """
+
+    t: float = 0.0
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    x: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    P: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    hits: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    age: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    misses: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    confirmed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    next_id: int = 0
+
+
+@dataclass(frozen=True)
+class TrackReport:
+    """Per-track output: id, NED position and velocity, age [scans], quality.
+
+    ``quality`` is hits / age in [0, 1]; ``cov_trace`` is the trace of the
+    position covariance [m^2].
+    """
+
+    ids: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    age: np.ndarray
+    quality: np.ndarray
+    cov_trace: np.ndarray
+    confirmed: np.ndarray
+
+
+def _fq(dt: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Transition F and process noise Q of the CV model for steps ``dt`` (shape (...))."""
+    dt = np.asarray(dt, dtype=float)
+    F = np.broadcast_to(np.eye(4), (*dt.shape, 4, 4)).copy()
+    F[..., 0, 2] = dt
+    F[..., 1, 3] = dt
+    Q = np.zeros((*dt.shape, 4, 4))
+    a, b, c = q * dt**3 / 3, q * dt**2 / 2, q * dt
+    for i in (0, 1):
+        Q[..., i, i] = a
+        Q[..., i, i + 2] = b
+        Q[..., i + 2, i] = b
+        Q[..., i + 2, i + 2] = c
+    return F, Q
+
+
+def predict(
+    x: np.ndarray, P: np.ndarray, dt: np.ndarray, q: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman prediction of (..., 4) states over steps ``dt`` (broadcast)."""
+    F, Q = _fq(dt, q)
+    xp = np.einsum("...ij,...j->...i", F, x)
+    Pp = F @ P @ np.swapaxes(F, -1, -2) + Q
+    return xp, Pp
+
+
+def measurement_cov(det: Detections, cfg: TrackerConfig) -> np.ndarray:
+    """(m, 2, 2) NED covariance of the detected positions from range/bearing noise."""
+    rel = det.position - det.radar_position
+    a = np.arctan2(rel[:, 1], rel[:, 0])
+    c, s = np.cos(a), np.sin(a)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    d = np.zeros((len(a), 2, 2))
+    d[:, 0, 0] = cfg.sigma_range**2
+    d[:, 1, 1] = (det.range * cfg.sigma_bearing) ** 2
+    return rot @ d @ np.swapaxes(rot, -1, -2) + cfg.sigma_min**2 * np.eye(2)
+
+
+def tracker_update(
+    state: TrackerState, detections: Detections, t: float, cfg: TrackerConfig
+) -> TrackerState:
+    """One scan of gating, GNN association, Kalman update, initiation and deletion.
+
+    Parameters
+    ----------
+    state : tracks at ``state.t``.
+    detections : detections of one radar scan, times in ``(state.t, t]``.
+    t : time to which the returned tracks are propagated [s].
+    cfg : tracker parameters.
+
+    Returns
+    -------
+    new state at ``t``.
+    """
+    n, m = len(state.ids), len(detections)
+    x, P = state.x.copy(), state.P.copy()
+    R = measurement_cov(detections, cfg) if m else np.zeros((0, 2, 2))
+    z = detections.position
+    td = detections.t
+    hit = np.zeros(n, dtype=bool)
+    used = np.zeros(m, dtype=bool)
+
+    if n and m:
+        # Predict every track to every detection time: (n, m, 4), (n, m, 4, 4).
+        dt = td[None, :] - state.t
+        xp, Pp = predict(x[:, None, :], P[:, None, :, :], dt, cfg.q)
+        nu = z[None, :, :] - xp[..., :2]
+        S = Pp[..., :2, :2] + R[None]
+        d2 = np.einsum("...i,...ij,...j->...", nu, np.linalg.inv(S), nu)
+        cost = np.where(d2 <= cfg.gate_chi2, d2, _BIG)
+        rows, cols = linear_sum_assignment(cost)
+        ok = cost[rows, cols] < _BIG
+        rows, cols = rows[ok], cols[ok]
+        # Kalman update at the detection time, then back on the common clock below.
+        for i, j in zip(rows, cols, strict=True):
+            xi, Pi = xp[i, j], Pp[i, j]
+            K = Pi[:, :2] @ np.linalg.inv(S[i, j])
+            xi = xi + K @ nu[i, j]
+            ikh = np.eye(4)
+            ikh[:, :2] -= K
+            # Joseph form: stays symmetric positive definite.
+            Pi = ikh @ Pi @ ikh.T + K @ R[j] @ K.T
+            x[i], P[i] = predict(xi, Pi, np.array(t - td[j]), cfg.q)
+            hit[i] = True
+            used[j] = True
+    # Tracks without a hit are propagated from their own time.
+    if n:
+        miss = ~hit
+        x[miss], P[miss] = predict(x[miss], P[miss], np.full(miss.sum(), t - state.t), cfg.q)
+
+    hits = state.hits + hit
+    age = state.age + 1
+    misses = np.where(hit, 0, state.misses + 1)
+    confirmed = state.confirmed | (hits >= cfg.m_confirm)
+    keep = np.where(
+        confirmed,
+        misses < cfg.max_misses,
+        # A tentative track survives while it can still reach M hits in N scans.
+        (cfg.m_confirm - hits) <= (cfg.n_confirm - age),
+    )
+
+    # Initiate tentative tracks from unused detections, propagated to t.
+    new = np.flatnonzero(~used)
+    k = len(new)
+    x0 = np.zeros((k, 4))
+    x0[:, :2] = z[new]
+    x0[:, 2:] = cfg.v0
+    P0 = np.zeros((k, 4, 4))
+    P0[:, :2, :2] = R[new]
+    P0[:, 2, 2] = P0[:, 3, 3] = cfg.sigma_v0**2
+    if k:
+        x0, P0 = predict(x0, P0, t - td[new], cfg.q)
+    ids_new = state.next_id + np.arange(k, dtype=np.int64)
+
+    return TrackerState(
+        t=float(t),
+        ids=np.concatenate([state.ids[keep], ids_new]),
+        x=np.concatenate([x[keep], x0]),
+        P=np.concatenate([P[keep], P0]),
+        hits=np.concatenate([hits[keep], np.ones(k, dtype=np.int64)]),
+        age=np.concatenate([age[keep], np.ones(k, dtype=np.int64)]),
+        misses=np.concatenate([misses[keep], np.zeros(k, dtype=np.int64)]),
+        confirmed=np.concatenate([confirmed[keep], np.full(k, cfg.m_confirm <= 1)]),
+        next_id=state.next_id + k,
+    )
+
+
+def track_report(state: TrackerState, t: float | None = None,
+                 q: float = 0.0, confirmed_only: bool = True) -> TrackReport:
+    """Tracks of ``state`` (optionally predicted to time ``t``) as a report.
+
+    Parameters
+    ----------
+    state : tracker state.
+    t : report time [s]; ``None`` uses ``state.t``.
+    q : process noise for the prediction (only affects ``cov_trace``).
+    confirmed_only : report confirmed tracks only.
+    """
+    sel = state.confirmed if confirmed_only else np.ones(len(state.ids), dtype=bool)
+    x, P = state.x[sel], state.P[sel]
+    if t is not None and len(x):
+        x, P = predict(x, P, np.full(len(x), t - state.t), q)
+    return TrackReport(
+        ids=state.ids[sel].copy(),
+        position=x[:, :2].copy(),
+        velocity=x[:, 2:].copy(),
+        age=state.age[sel].copy(),
+        quality=state.hits[sel] / np.maximum(state.age[sel], 1),
+        cov_trace=np.trace(P[:, :2, :2], axis1=-2, axis2=-1) if len(x) else np.zeros(0),
+        confirmed=state.confirmed[sel].copy(),
+    )

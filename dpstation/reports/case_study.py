@@ -1,0 +1,153 @@
+"""Run scenarios and write their logs, figures and ratio tables (Chapter 7).
+
+``run_scenario`` is what ``dpstation run`` does for one file; ``case_study``
+runs the five cases of Section 7.1 and writes ``report.md`` with Table 7.1.1
+reproduced next to the thesis' values.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dpstation.reports.figures import plot_deviations, plot_thrust
+from dpstation.reports.thesis_values import CASE_FIGURES, TABLE_7_1_1
+from dpstation.sim.loop import BatchResult, rows_for, simulate
+from dpstation.sim.metrics import StrategyMetrics, format_ratio_table, metrics_of, ratios
+from dpstation.sim.recorder import slug, write_log_csv
+from dpstation.sim.scenario import Scenario, to_dict
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]
+SCENARIO_DIR = PACKAGE_ROOT / "scenarios"
+CASE_FILES = (
+    "case1_sideways.toml",
+    "case2_headon.toml",
+    "case3_varying_ice.toml",
+    "case4_varying_ice_selective.toml",
+    "case5_predictive.toml",
+)
+
+
+@dataclass
+class ScenarioOutput:
+    scenario: Scenario
+    result: BatchResult
+    metrics: list[StrategyMetrics]
+    files: list[Path]
+
+
+def _progress_bar(total: int, desc: str, enabled: bool):
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="step", leave=False)
+    return bar, bar.update
+
+
+def run_scenario(scenario: Scenario, out_dir: Path | None, *, progress: bool = False,
+                 figures: bool = True) -> ScenarioOutput:
+    """Run every strategy of ``scenario`` as one batch; write logs and figures to ``out_dir``."""
+    rows = rows_for(scenario)
+    nsteps = int(round(scenario.duration / scenario.dt))
+    bar, cb = _progress_bar(nsteps, scenario.name, progress)
+    try:
+        result = simulate(rows, log=out_dir is not None, progress=cb)
+    finally:
+        if bar is not None:
+            bar.close()
+    metrics = metrics_of(result)
+    files: list[Path] = []
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        logs = {}
+        for i, m in enumerate(metrics):
+            log = result.log[i]
+            logs[m.name] = log
+            files.append(write_log_csv(out_dir / f"{scenario.name}_{slug(m.name)}.csv", log))
+        if figures:
+            fig_dev, fig_thr = CASE_FIGURES.get(scenario.name, ("", ""))
+            suffix = f" (cf. thesis Fig. {fig_dev})" if fig_dev else ""
+            files.append(plot_deviations(logs, out_dir / f"{scenario.name}_deviations.png",
+                                         scenario.title + suffix))
+            suffix = f" (cf. thesis Fig. {fig_thr})" if fig_thr else ""
+            files.append(plot_thrust(logs, out_dir / f"{scenario.name}_thrust.png",
+                                     "Thruster feedback - " + scenario.title + suffix))
+    return ScenarioOutput(scenario, result, metrics, files)
+
+
+def json_summary(out: ScenarioOutput) -> dict:
+    return {
+        "scenario": out.scenario.name,
+        "config": to_dict(out.scenario),
+        "strategies": {m.name: m.as_json() for m in out.metrics},
+    }
+
+
+def write_json(path: Path, out: ScenarioOutput) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(json_summary(out), indent=2))
+    return path
+
+
+def comparison_table(out: ScenarioOutput) -> str:
+    """Our ratios next to Table 7.1.1 (thesis values in parentheses)."""
+    name = out.scenario.name
+    ref = TABLE_7_1_1.get(name, {})
+    r = ratios(out.metrics, out.scenario.baseline)
+    lines = ["| strategy | x ISE | y ISE | psi ISE | tau_x ISO | tau_y ISO | tau_N ISO |",
+             "|---|---|---|---|---|---|---|"]
+    for m in out.metrics:
+        if m.name == out.scenario.baseline:
+            continue
+        ours = r[m.name]
+        theirs = ref.get(m.name)
+        cells = []
+        for j, v in enumerate(ours):
+            cell = f"{v:.4g}"
+            if theirs is not None:
+                cell += f" ({theirs[j]:.4g})"
+            cells.append(cell)
+        flag = " **diverged**" if m.diverged else ""
+        lines.append(f"| {m.name}{flag} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def case_study(out_dir: Path, *, progress: bool = True, scenario_dir: Path = SCENARIO_DIR
+               ) -> Path:
+    """Run the five cases of Section 7.1 and write ``report.md`` with figures."""
+    from dpstation.sim.scenario import load_scenario
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    parts = [
+        "# Case study of Section 7.1, reproduced",
+        "",
+        "Ratios of ISE and ISO of each strategy to the PID controller (below 1 = better),",
+        "ours first and the thesis' Table 7.1.1 in parentheses. ISO is of the applied",
+        "thrust after a first-order high-pass at 0.3 rad/s. See docs/validation.md for",
+        "why the numbers differ.",
+        "",
+    ]
+    summary = {}
+    for fname in CASE_FILES:
+        scn = load_scenario(scenario_dir / fname)
+        out = run_scenario(scn, out_dir, progress=progress)
+        summary[scn.name] = json_summary(out)["strategies"]
+        parts += [f"## {scn.title}", "", scn.description, "", comparison_table(out), "",
+                  "The same ratios with the maximum position error [m]; the baseline row holds",
+                  "its absolute ISE [m^2 s, m^2 s, rad^2 s] and ISO [N^2 s, N^2 s, N^2 m^2 s]:",
+                  "", format_ratio_table(out.metrics, scn.baseline), "",
+                  f"![deviations]({scn.name}_deviations.png)", "",
+                  f"![thrust]({scn.name}_thrust.png)", ""]
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    report = out_dir / "report.md"
+    report.write_text("\n".join(parts))
+    return report
+
+
+def ratio_rows(out: ScenarioOutput) -> dict[str, list[float]]:
+    r = ratios(out.metrics, out.scenario.baseline)
+    return {k: list(map(float, np.asarray(v))) for k, v in r.items()}

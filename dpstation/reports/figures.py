@@ -1,0 +1,65 @@
+"""Figures of the case study: deviations and thrust of all strategies (Figs. 7.1.3-7.1.12).
+
+Plots go to files through matplotlib's Agg backend; nothing here opens a window.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dpstation.sim.kernel import LOG_COLUMNS  # noqa: E402
+
+_IDX = {c: i for i, c in enumerate(LOG_COLUMNS)}
+
+
+def _col(log: np.ndarray, name: str) -> np.ndarray:
+    return log[:, _IDX[name]]
+
+
+def plot_deviations(logs: dict[str, np.ndarray], path: str | Path, title: str) -> Path:
+    """North, east and heading deviation from the reference, one line per strategy."""
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    for name, log in logs.items():
+        t = _col(log, "t")
+        axes[0].plot(t, _col(log, "north") - _col(log, "north_d"), label=name, lw=1)
+        axes[1].plot(t, _col(log, "east") - _col(log, "east_d"), label=name, lw=1)
+        dpsi = (_col(log, "psi") - _col(log, "psi_d") + np.pi) % (2 * np.pi) - np.pi
+        axes[2].plot(t, np.degrees(dpsi), label=name, lw=1)
+    for ax, lab in zip(axes, ("x (north) [m]", "y (east) [m]", "psi [deg]"), strict=True):
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_thrust(logs: dict[str, np.ndarray], path: str | Path, title: str) -> Path:
+    """Applied thrust (thruster feedback) per DOF, one line per strategy."""
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    for name, log in logs.items():
+        t = _col(log, "t")
+        axes[0].plot(t, _col(log, "tau_x") / 1e3, label=name, lw=1)
+        axes[1].plot(t, _col(log, "tau_y") / 1e3, label=name, lw=1)
+        axes[2].plot(t, _col(log, "tau_n") / 1e6, label=name, lw=1)
+    for ax, lab in zip(axes, ("tau_x [kN]", "tau_y [kN]", "tau_N [MN m]"), strict=True):
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

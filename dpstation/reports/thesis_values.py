@@ -1,0 +1,42 @@
+"""Numbers printed in the thesis, for side-by-side comparison (never used to tune).
+
+Table 7.1.1: ISE and ISO ratios of each strategy to the PID controller,
+columns [x ISE, y ISE, psi ISE, tau_x ISO, tau_y ISO, tau_N ISO].
+"""
+
+from __future__ import annotations
+
+TABLE_7_1_1: dict[str, dict[str, tuple[float, ...]]] = {
+    "case1": {
+        "AFF": (0.03932, 0.1466, 0.0749, 4.925, 1.900, 1.924),
+        "AFF+CS": (0.05110, 0.1270, 0.0746, 4.901, 2.284, 1.984),
+        "AFF+CS+CD": (0.0490, 0.1259, 0.07461, 4.918, 2.330, 1.987),
+    },
+    "case2": {
+        "AFF": (0.2866, 0.03793, 0.02945, 1.234, 6.313, 3.107),
+        "AFF+CS": (1.094, 0.1411, 0.02825, 9.917, 6.434, 3.156),
+        "AFF+CS+CD": (0.3024, 0.1348, 0.02835, 3.204, 6.455, 3.145),
+    },
+    "case3": {
+        "AFF": (0.05582, 0.09928, 0.04978, 1.317, 1.458, 2.944),
+        "AFF+CS": (0.04814, 0.07967, 0.04920, 1.654, 1.715, 2.924),
+        "AFF+CS+CD": (0.03794, 0.08040, 0.04947, 1.576, 1.750, 2.937),
+    },
+    "case4": {
+        "AFF": (0.05353, 0.09988, 0.04957, 1.192, 1.228, 2.948),
+        "AFF w/ error": (0.06261, 0.1001, 0.05029, 1.562, 1.439, 2.863),
+    },
+    "case5": {
+        "AFF": (0.01076, 0.02449, 0.01535, 2.604, 1.333, 2.292),
+        "AFF w/ error": (0.02051, 0.02717, 0.01597, 2.932, 1.496, 2.362),
+    },
+}
+
+#: Thesis figure numbers of (deviations, thrust) per case, Section 7.1.
+CASE_FIGURES = {
+    "case1": ("7.1.3", "7.1.4"),
+    "case2": ("7.1.5", "7.1.6"),
+    "case3": ("7.1.7", "7.1.8"),
+    "case4": ("7.1.9", "7.1.10"),
+    "case5": ("7.1.11", "7.1.12"),
+}

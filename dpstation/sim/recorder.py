@@ -1,0 +1,35 @@
+"""Run logs: CSV with dot decimals, one row per sample, columns named with units."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from dpstation.sim.kernel import LOG_COLUMNS, LOG_UNITS
+
+
+def slug(name: str) -> str:
+    """File-name-safe form of a strategy name ("AFF w/ error" -> "aff_w_error")."""
+    return re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_") or "run"
+
+
+def header() -> str:
+    return ",".join(f"{c} [{u}]" for c, u in zip(LOG_COLUMNS, LOG_UNITS, strict=True))
+
+
+def write_log_csv(path: str | Path, log: np.ndarray) -> Path:
+    """Write one run's log ``(nsamples, NLOG)``; ``repr``-exact floats, '.' decimal mark."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, log, delimiter=",", header=header(), comments="", fmt="%.10g")
+    return path
+
+
+def read_log_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
+    """Read a log written by :func:`write_log_csv`: (column names without units, data)."""
+    path = Path(path)
+    with path.open() as fh:
+        cols = [c.split(" [")[0] for c in fh.readline().strip().split(",")]
+    return cols, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)

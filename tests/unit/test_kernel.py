@@ -1,0 +1,97 @@
+"""The compiled closed loop against independent integrations of the same equations."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from dpstation.model.vessel import D_THESIS, M_THESIS, rotation
+from dpstation.sim.loop import rows_for, simulate
+from dpstation.sim.scenario import scenario_from_dict
+
+OPEN_LOOP = {"pid": {"wn": 1e-9, "zeta": 1e-9, "ki_wn": 0.0}}
+
+
+def _scenario(**over):
+    d = {"name": "t", "duration": 100.0, "dt": 0.05, "log_interval": 0.05,
+         "waves": {"enabled": False}, "strategies": [{"name": "PID", **OPEN_LOOP}]}
+    d.update(over)
+    return scenario_from_dict(d)
+
+
+def test_open_loop_plant_matches_ode_solution():
+    # A constant demand through the lag (2.1) into (4.1)-(4.2), started at t = 0 by the
+    # predictive pulse of a known impact (any constant tau_c would do).
+    tau_c = np.array([2.0e5, -1.5e5, 4.0e6])
+    scn = _scenario(
+        ice={"step": {"enabled": True, "force": 0.0, "point": [0, 0], "angle_deg": 0,
+                      "time": 1e6}},
+    )
+    # build the pulse by hand: the kernel takes a BODY vector between pred_t0 and pred_t1
+    from dpstation.sim import kernel
+    from dpstation.sim.loop import build_params, initial_state
+
+    rows = rows_for(scn)
+    p = build_params(rows)
+    p = p._replace(pred_tau=tau_c[None, :].copy(), pred_t0=np.array([0.0]),
+                   pred_t1=np.array([np.inf]))
+    s = initial_state(rows, p)
+    n = 2000
+    log = np.zeros((1, n, kernel.NLOG))
+    kernel.run_steps(p, s, 0, n, 0.05, log, 1)
+
+    m_inv = np.linalg.inv(M_THESIS)
+
+    def rhs(_t, x):
+        eta, nu, tau = x[:3], x[3:6], x[6:]
+        return np.concatenate([rotation(eta[2]) @ nu, m_inv @ (tau - D_THESIS @ nu),
+                               (tau_c - tau) / 10.0])
+
+    sol = solve_ivp(rhs, (0, 100.0), np.zeros(9), method="DOP853", rtol=1e-11, atol=1e-9)
+    eta_ref = sol.y[:3, -1]
+    np.testing.assert_allclose(s.eta[0], eta_ref, rtol=2e-5, atol=1e-6)
+    np.testing.assert_allclose(s.nu[0], sol.y[3:6, -1], rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(s.tau[0], sol.y[6:, -1], rtol=1e-10)
+
+
+def test_saturation_holds_the_envelope():
+    scn = _scenario(
+        ice={"step": {"enabled": True, "force": 5e6, "point": [40, 9], "angle_deg": 80,
+                      "time": 10.0}},
+        strategies=[{"name": "PID"}],
+        duration=200.0,
+    )
+    r = simulate(rows_for(scn), log=True)
+    tau = r.log[0][:, 13:16]
+    assert np.all(tau <= np.array(scn.actuator.tau_max) + 1e-6)
+    assert np.all(tau >= np.array(scn.actuator.tau_min) - 1e-6)
+    assert np.isclose(tau[:, 1].max(), scn.actuator.tau_max[1])  # it did saturate
+
+
+def test_same_seed_same_bytes_and_seed_matters():
+    scn = _scenario(strategies=[{"name": "PID"}], waves={"enabled": True}, duration=50.0)
+    a = simulate(rows_for(scn), log=True).log
+    b = simulate(rows_for(scn), log=True).log
+    c = simulate(rows_for(scn, seed=2), log=True).log
+    assert a.tobytes() == b.tobytes()
+    assert a.tobytes() != c.tobytes()
+
+
+def test_heading_error_is_wrapped():
+    # setpoint at 350 deg from 0 deg: the vessel turns 10 deg to port, not 350 to starboard
+    scn = _scenario(strategies=[{"name": "PID"}], duration=300.0,
+                    reference={"heading_deg": -10.0})
+    r = simulate(rows_for(scn), log=True)
+    psi = r.log[0][:, 3]
+    assert psi.min() > np.radians(-12) and psi.max() < np.radians(1)
+    assert psi[-1] == pytest.approx(np.radians(-10), abs=np.radians(0.5))
+
+
+def test_divergence_is_flagged_not_raised():
+    # a load far beyond the envelope pushes the vessel away: flagged, metrics kept
+    scn = _scenario(strategies=[{"name": "PID"}], duration=2000.0,
+                    ice={"step": {"enabled": True, "force": 5e6, "point": [0, 0],
+                                  "angle_deg": 90, "time": 1.0}},
+                    metrics={"divergence_limit": 200.0})
+    r = simulate(rows_for(scn))
+    assert r.diverged[0]
+    assert r.max_pos_error[0] > 200.0
