@@ -33,6 +33,9 @@ import numba as nb
 import numpy as np
 
 from dpstation.control.pid import pid_force
+from dpstation.signal.filters import notch_tv_step
+from dpstation.signal.selective import selective_reason, selective_step
+from dpstation.signal.tracker import tracker_step
 
 #: Columns of the per-sample log written by the kernel.
 LOG_COLUMNS = (
@@ -87,6 +90,9 @@ class Params(NamedTuple):
     wave_gain: np.ndarray  # (n, 3)
     ice_tau: np.ndarray  # (n, 3) step load (5.1)
     ice_t: np.ndarray  # (n,) impact time
+    ice_t_end: np.ndarray  # (n,) time the step load ends (inf: never, as the thesis)
+    ext_tau: np.ndarray  # (n, 3) external BODY load set by the caller (e.g. the ice field)
+    m: np.ndarray  # (n, 3, 3) true inertia (for the disturbance estimate w_hat)
     icev_gain: np.ndarray  # (n, 3)
     icev_offset: np.ndarray  # (n, 3)
     icev_on: np.ndarray  # (n,)
@@ -99,6 +105,19 @@ class Params(NamedTuple):
     pred_tau: np.ndarray  # (n, 3) predictive pulse (5.2)
     pred_t0: np.ndarray  # (n,) pulse start t_p
     pred_t1: np.ndarray  # (n,) pulse end t_I
+    aff_c: np.ndarray  # (n, 5) filter on tau_FF (Appendix D.3.2: low-pass or notch AFF)
+    wf_enabled: np.ndarray  # (n,) 1 = a wave filter is configured
+    wf_adaptive: np.ndarray  # (n,) 1 = notch follows the tracker, 0 = fixed w_fixed
+    wf_selective: np.ndarray  # (n,) 1 = switched by Algorithm 6.2
+    wf_pre: np.ndarray  # (n,) 1 = filter the controller inputs (Section 6.2.2)
+    wf_post: np.ndarray  # (n,) 1 = filter the controller output
+    wf_w_fixed: np.ndarray  # (n, 3) notch frequency when not adaptive [rad/s]
+    wf_zeta: np.ndarray  # (n,) notch numerator damping (6.6)
+    wf_q: np.ndarray  # (n,) notch quality factor (6.6)
+    wf_t_init: np.ndarray  # (n,) non-selective filters switch on at this time [s]
+    wf_track_input: np.ndarray  # (n, 3) tracker input per DOF: 0 = position, 1 = w_hat
+    trk_cfg: np.ndarray  # (n, TRACKER_CFG_LEN)
+    sel_cfg: np.ndarray  # (n, SELECTIVE_CFG_LEN)
     iso_c: np.ndarray  # (n, 5) high-pass biquad for the ISO metric
     div_limit: np.ndarray  # (n,) position error [m] beyond which a run is flagged diverged
 
@@ -127,6 +146,14 @@ class State(NamedTuple):
     tau_c: np.ndarray  # (n, 3) last demand (for display)
     tau_env: np.ndarray  # (n, 3) last environment load (for display)
     tau_ff: np.ndarray  # (n, 3) last AFF term (disturbance estimate)
+    aff_z: np.ndarray  # (n, 3, 2) state of the tau_FF filter
+    wf_s: np.ndarray  # (n, 9, 2) notch states: e (3), nu~ (3), tau_c (3)
+    trk: np.ndarray  # (n, 3, TRACKER_STATE_LEN) one tracker per DOF
+    sel: np.ndarray  # (n, SELECTIVE_STATE_LEN)
+    wf_on: np.ndarray  # (n,) filter in the loop this step (0/1)
+    wf_reason: np.ndarray  # (n,) int: 0 on, 1 initialising, 2 disturbance, 3 disabled
+    omega_hat: np.ndarray  # (n, 3) tracked wave frequency [rad/s]
+    w_hat: np.ndarray  # (n, 3) disturbance estimate M a + D nu - tau (4.2), undelayed
 
 
 # ------------------------------------------------------------------ random numbers
@@ -243,8 +270,9 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every):
                 wx = s.wave_x[i, j]
                 y = p.wave_c[i, j, 0] * wx[0] + p.wave_c[i, j, 1] * wx[1]
                 tau_env[j] = p.wave_gain[i, j] * y + p.sine_amp[i, j] * np.sin(p.sine_w[i] * t)
-                if t >= p.ice_t[i]:
+                if p.ice_t[i] <= t < p.ice_t_end[i]:
                     tau_env[j] += p.ice_tau[i, j]
+                tau_env[j] += p.ext_tau[i, j]
                 if p.icev_on[i] <= t < p.icev_off[i]:
                     ix = s.icev_x[i, j]
                     tau_env[j] += (
@@ -284,8 +312,42 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every):
             nu_t[0] = s.nu[i, 0] - (cp * s.v_d[i, 0] + sp * s.v_d[i, 1])
             nu_t[1] = s.nu[i, 1] - (-sp * s.v_d[i, 0] + cp * s.v_d[i, 1])
             nu_t[2] = s.nu[i, 2] - s.v_d[i, 2]
-            pid_force(e, nu_t, s.z[i], e[2], p.kp[i], p.kp3[i], p.kd[i], p.kd3[i], p.ki[i],
-                      tau_pid)
+            # disturbance estimate w_hat = M a + D nu - tau (4.2), the tracker's preferred input
+            for j in range(3):
+                acc = -s.tau[i, j]
+                for m in range(3):
+                    acc += p.m[i, j, m] * nudot[m] + p.d[i, j, m] * s.nu[i, m]
+                s.w_hat[i, j] = acc
+            # wave filter (Chapter 6): tracker (Alg. 6.1), switch (Alg. 6.2), notch (6.6)
+            on = 0.0
+            if p.wf_enabled[i] != 0:
+                for j in range(3):
+                    sel_in = p.wf_track_input[i, j]
+                    xin = (1.0 - sel_in) * s.eta[i, j] + sel_in * s.w_hat[i, j]
+                    if j == 2 and sel_in == 0.0:
+                        xin = e[2]  # heading deviation: no wrap jump
+                    s.omega_hat[i, j] = tracker_step(s.trk[i, j], p.trk_cfg[i], xin, t, dt)
+                sw = selective_step(s.sel[i], p.sel_cfg[i], nudot[:2], s.tau[i], t, dt)
+                if p.wf_selective[i] != 0:
+                    on = sw
+                    s.wf_reason[i] = selective_reason(s.sel[i])
+                else:
+                    on = 1.0 if t >= p.wf_t_init[i] else 0.0
+                    s.wf_reason[i] = 0 if on > 0.0 else 1
+                for j in range(3):
+                    w = (p.wf_adaptive[i] * s.omega_hat[i, j]
+                         + (1.0 - p.wf_adaptive[i]) * p.wf_w_fixed[i, j])
+                    ef = notch_tv_step(w, p.wf_zeta[i], p.wf_q[i], dt, s.wf_s[i, j], e[j])
+                    vf = notch_tv_step(w, p.wf_zeta[i], p.wf_q[i], dt, s.wf_s[i, 3 + j],
+                                       nu_t[j])
+                    g = on * p.wf_pre[i]
+                    e[j] = g * ef + (1.0 - g) * e[j]
+                    nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
+            else:
+                s.wf_reason[i] = 3
+            s.wf_on[i] = on
+            pid_force(e, nu_t, s.z[i], wrap(psi - psi_d), p.kp[i], p.kp3[i], p.kd[i], p.kd3[i],
+                      p.ki[i], tau_pid)
             # AFF (4.2)/(7.1) from the delayed IMU sample
             dslot = (k - p.delay[i]) % nbuf
             for j in range(3):
@@ -293,7 +355,7 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every):
                 for m in range(3):
                     acc += p.m_bar[i, j, m] * s.buf[i, dslot, m]
                     acc += p.d_bar[i, j, m] * s.buf[i, dslot, 3 + m]
-                tau_ff[j] = acc
+                tau_ff[j] = biquad_step(p.aff_c[i], s.aff_z[i, j], acc)
             # acceleration feedback (Chapter 3), h_m(s) then K_m
             for j in range(3):
                 a_f[j] = biquad_step(p.afb_c[i], s.afb_z[i, j], nudot[j])
@@ -305,6 +367,14 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every):
                 for m in range(3):
                     acc -= p.afb_km[i, j, m] * a_f[m]
                 tau_c[j] = acc
+            if p.wf_enabled[i] != 0:
+                g = on * p.wf_post[i]
+                for j in range(3):
+                    w = (p.wf_adaptive[i] * s.omega_hat[i, j]
+                         + (1.0 - p.wf_adaptive[i]) * p.wf_w_fixed[i, j])
+                    yf = notch_tv_step(w, p.wf_zeta[i], p.wf_q[i], dt, s.wf_s[i, 6 + j],
+                                       tau_c[j])
+                    tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
             # 5. metrics (Section 7.1.7) on the state at t_k
             en = s.eta[i, 0] - s.eta_d[i, 0]
             ee = s.eta[i, 1] - s.eta_d[i, 1]
@@ -333,9 +403,9 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every):
                         row[16 + j] = tau_env[j]
                         row[19 + j] = tau_ff[j]
                         row[22 + j] = tau_p[j]
-                    row[25] = 0.0
-                    row[26] = 0.0
-                    row[27] = np.nan
+                    row[25] = s.wf_on[i]
+                    row[26] = s.wf_reason[i]
+                    row[27] = s.omega_hat[i, 0]
             for j in range(3):
                 s.tau_c[i, j] = tau_c[j]
                 s.tau_env[i, j] = tau_env[j]

@@ -19,6 +19,8 @@ from dpstation.control.pid import chapter7_gains
 from dpstation.environment.ice import discrete_ice_noise, impact_force
 from dpstation.environment.waves import discrete_wave_model, wave_spectrum_params
 from dpstation.model.vessel import D_THESIS, M_THESIS
+from dpstation.signal.selective import make_selective_cfg, selective_init
+from dpstation.signal.tracker import make_tracker_cfg, tracker_init
 from dpstation.sim import kernel
 from dpstation.sim.scenario import DEG, Scenario, StrategySpec
 
@@ -110,6 +112,21 @@ def _row_params(row: Row) -> dict[str, np.ndarray]:
     else:
         pred, pred_t0, pred_t1 = np.zeros(3), np.inf, np.inf
     ref = s.reference
+    wf = st.wave_filter
+    trk_cfg = make_tracker_cfg(reset_period=wf.reset_period)
+    sel_cfg = make_selective_cfg(
+        trigger=wf.trigger, t_init=wf.t_init, t_settle=wf.t_settle, jerk_limit=wf.jerk_limit,
+        thrust_capacity=np.maximum(np.abs(s.actuator.tau_max), np.abs(s.actuator.tau_min)),
+        thrust_fraction=wf.thrust_fraction,
+    )
+    if st.aff.filter == "lowpass":
+        aff_c = tf_to_biquad([1.0], [st.aff.filter_t, 1.0], dt)
+    elif st.aff.filter == "notch":
+        wn, zn = st.aff.filter_w, st.aff.filter_zeta
+        aff_c = tf_to_biquad([1.0, 0.0, wn * wn], [1.0, 2 * zn * wn, wn * wn], dt, wn)
+    else:
+        aff_c = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    track_in = 1.0 if wf.track_input == "disturbance" else 0.0
     return dict(
         phi=phi, gam=gam, m_inv=np.linalg.inv(m), d=d,
         tau_max=np.array(s.actuator.tau_max), tau_min=np.array(s.actuator.tau_min),
@@ -122,7 +139,8 @@ def _row_params(row: Row) -> dict[str, np.ndarray]:
         ref_vmax=np.array(ref.v_max), ref_amax=np.array(ref.a_max),
         wave_phi=np.broadcast_to(wphi, (3, 2, 2)), wave_chol=np.broadcast_to(wchol, (3, 2, 2)),
         wave_c=np.broadcast_to(wc, (3, 2)), wave_gain=wgain,
-        ice_tau=ice_tau, ice_t=np.array(ice_t),
+        ice_tau=ice_tau, ice_t=np.array(ice_t), ice_t_end=np.array(np.inf), ext_tau=np.zeros(3),
+        m=m,
         icev_gain=np.array(vi.gain) if vi.enabled else np.zeros(3),
         icev_offset=np.array(vi.offset) if vi.enabled else np.zeros(3),
         icev_on=np.array(vi.t_on if vi.enabled else np.inf),
@@ -130,6 +148,16 @@ def _row_params(row: Row) -> dict[str, np.ndarray]:
         icev_phi=iphi, icev_chol=ichol, icev_c=ic,
         sine_amp=np.array(s.sine.amplitude), sine_w=np.array(s.sine.w),
         pred_tau=pred, pred_t0=np.array(pred_t0), pred_t1=np.array(pred_t1),
+        aff_c=aff_c,
+        wf_enabled=np.array(0.0 if wf.mode == "off" else 1.0),
+        wf_adaptive=np.array(1.0 if wf.mode in ("adaptive", "selective") else 0.0),
+        wf_selective=np.array(1.0 if wf.mode == "selective" else 0.0),
+        wf_pre=np.array(1.0 if wf.placement == "pre" else 0.0),
+        wf_post=np.array(1.0 if wf.placement == "post" else 0.0),
+        wf_w_fixed=np.array(wf.w_fixed), wf_zeta=np.array(wf.zeta), wf_q=np.array(wf.q),
+        wf_t_init=np.array(wf.t_init),
+        wf_track_input=np.array([track_in, track_in, 0.0]),  # yaw: no yaw acceleration
+        trk_cfg=trk_cfg, sel_cfg=sel_cfg,
         iso_c=tf_to_biquad([1.0, 0.0], [1.0, s.metrics.iso_highpass], dt),
         div_limit=np.array(s.metrics.divergence_limit),
     )
@@ -168,6 +196,11 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
         buf=np.zeros((n, nbuf, 9)), afb_z=np.zeros((n, 3, 2)), iso_z=np.zeros((n, 3, 2)),
         ise=z3(), iso=z3(), max_pos=np.zeros(n), diverged=np.zeros(n, dtype=np.int64),
         tau_c=z3(), tau_env=z3(), tau_ff=z3(),
+        aff_z=np.zeros((n, 3, 2)), wf_s=np.zeros((n, 9, 2)),
+        trk=np.stack([np.stack([tracker_init(params.trk_cfg[i])] * 3) for i in range(n)]),
+        sel=np.stack([selective_init(params.sel_cfg[i]) for i in range(n)]),
+        wf_on=np.zeros(n), wf_reason=np.zeros(n, dtype=np.int64), omega_hat=np.full((n, 3), np.nan),
+        w_hat=z3(),
     )
 
 

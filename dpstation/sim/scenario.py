@@ -131,6 +131,11 @@ class AFFSpec:
     mass_factor: float = _f(1.0, gt=0)
     damping_factor: float = _f(1.0, ge=0)
     diagonal: bool = _f(False, doc="diagonal M and D (Section 7.2 form)")
+    filter: str = _f("none", choices=("none", "lowpass", "notch"),
+                     doc="filter on tau_FF, Appendix D.3.2")
+    filter_t: float = _f(1.0, gt=0, doc="low-pass time constant [s]")
+    filter_w: float = _f(1.1, gt=0, doc="notch frequency [rad/s]")
+    filter_zeta: float = _f(0.2, gt=0, doc="notch denominator damping (3.11)")
 
 
 @dataclass(frozen=True)
@@ -155,12 +160,33 @@ class PredictiveSpec:
 
 
 @dataclass(frozen=True)
+class WaveFilterSpec:
+    """Wave filter of Chapter 6; a strategy's table overrides the scenario's key by key."""
+
+    mode: str = _f("off", choices=("off", "notch", "adaptive", "selective"),
+                   doc="fixed notch, tracked notch (Alg. 6.1), or tracked + switched (Alg. 6.2)")
+    placement: str = _f("pre", choices=("pre", "post"), doc="Section 6.2.2")
+    w_fixed: Vec3 = _f((1.1, 1.1, 1.1), gt=0, doc="notch frequency in 'notch' mode [rad/s]")
+    zeta: float = _f(0.1, ge=0, doc="numerator damping of h_n3 (6.6)")
+    q: float = _f(1.0, gt=0, doc="quality factor of h_n3 (6.6)")
+    t_init: float = _f(10.0, ge=0, doc="filter off until then (tracker converging) [s]")
+    t_settle: float = _f(100.0, ge=0, doc="selective: on again this long after the last trigger")
+    trigger: str = _f("jerk", choices=("jerk", "thrust"), doc="Alg. 6.2 or Section 8.2")
+    jerk_limit: Vec2 = _f((0.8, 0.8), gt=0, doc="[m/s^3] surge, sway")
+    thrust_fraction: float = _f(0.2, gt=0, doc="thrust trigger: fraction of capacity")
+    track_input: str = _f("position", choices=("position", "disturbance"),
+                          doc="tracker input: total position, or w_hat = M a + D nu - tau")
+    reset_period: float = _f(0.0, ge=0, doc="tracker restart period, 0 = never [s]")
+
+
+@dataclass(frozen=True)
 class StrategySpec:
     name: str = _f(None)
     pid: PIDSpec = _f(PIDSpec())
     aff: AFFSpec = _f(AFFSpec())
     afb: AFBSpec = _f(AFBSpec())
     predictive: PredictiveSpec = _f(PredictiveSpec())
+    wave_filter: WaveFilterSpec = _f(WaveFilterSpec())
 
 
 @dataclass(frozen=True)
@@ -180,6 +206,7 @@ class Scenario:
     sine: SineSpec = _f(SineSpec())
     reference: ReferenceSpec = _f(ReferenceSpec())
     metrics: MetricsSpec = _f(MetricsSpec())
+    wave_filter: WaveFilterSpec = _f(WaveFilterSpec())
     strategies: tuple[StrategySpec, ...] = _f(())
     baseline: str = _f("PID", doc="strategy the ratio tables divide by")
 
@@ -275,9 +302,25 @@ def _validate(s: Scenario) -> None:
             raise ScenarioError(f"{key}: expected 3 rows of 3, got {len(rows)} rows")
 
 
+def _merge_wave_filter(data: dict) -> dict:
+    """Give each strategy the scenario's ``wave_filter`` table, overridden by its own keys."""
+    base = data.get("wave_filter", {})
+    strategies = data.get("strategies")
+    if not isinstance(base, dict) or not isinstance(strategies, list):
+        return data
+    merged = []
+    for st in strategies:
+        if isinstance(st, dict):
+            own = st.get("wave_filter", {})
+            st = {**st, "wave_filter": {**base, **own} if isinstance(own, dict) else own}
+        merged.append(st)
+    return {**data, "strategies": merged}
+
+
 def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
     """Build and validate a :class:`Scenario`; errors name ``source`` and the key."""
     try:
+        data = _merge_wave_filter(data)
         s = _build(Scenario, data, "")
         _validate(s)
     except ScenarioError as exc:

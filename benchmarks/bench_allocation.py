@@ -1,0 +1,63 @@
+"""Benchmark of the numba thrust allocator: microseconds per allocation, batched throughput.
+
+Run ``python benchmarks/bench_allocation.py``.  Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numba as nb
+import numpy as np
+
+from dpstation.control.allocation import allocate_batch_nb, allocate_nb, make_alloc_params
+
+
+@nb.njit(cache=True)
+def _loop(tau, f_prev, angle_prev, mask, dt, p, out):
+    """Closed-loop-like use: one vessel, many steps, warm f_prev, all inside numba."""
+    acc = 0.0
+    for k in range(tau.shape[0]):
+        acc += allocate_nb(tau[k], f_prev, angle_prev, mask, dt, p, out)
+        for j in range(out.shape[0]):
+            f_prev[j] = out[j]
+    return acc
+
+
+def main() -> None:
+    p = make_alloc_params()
+    m, nt = p.f_scale.shape[0], p.kind.shape[0]
+    rng = np.random.default_rng(0)
+    n = 20000
+    tau = rng.uniform(-0.8, 0.8, (n, 3)) * p.tau_scale
+    out = np.empty(m)
+    mask = np.ones(nt)
+    for dt in (0.0, 0.1):
+        _loop(tau[:10], np.zeros(m), np.zeros(nt), mask, dt, p, out)  # compile / load cache
+        t0 = time.perf_counter()
+        _loop(tau, np.zeros(m), np.zeros(nt), mask, dt, p, out)
+        us = (time.perf_counter() - t0) / n * 1e6
+        print(f"allocate_nb, one vessel, dt={dt}: {us:.1f} us per allocation")
+    # Call from Python (includes numba dispatch overhead).
+    t0 = time.perf_counter()
+    for k in range(2000):
+        allocate_nb(tau[k], np.zeros(m), np.zeros(nt), mask, 0.1, p, out)
+    print(f"allocate_nb called from Python: {(time.perf_counter() - t0) / 2000 * 1e6:.1f} us")
+    nb_ = 4096
+    taub = rng.uniform(-1.2, 1.2, (nb_, 3)) * p.tau_scale
+    outb = np.empty((nb_, m))
+    args = (taub, np.zeros((nb_, m)), np.zeros((nb_, nt)), np.ones((nb_, nt)), 0.1, p, outb)
+    allocate_batch_nb(*args)
+    t0 = time.perf_counter()
+    reps = 5
+    for _ in range(reps):
+        allocate_batch_nb(*args)
+    dt_b = (time.perf_counter() - t0) / reps
+    print(f"allocate_batch_nb, {nb_} vessels, {nb.get_num_threads()} threads "
+          f"({os.cpu_count()} cpus): {nb_ / dt_b:.0f} allocations/s "
+          f"({dt_b / nb_ * 1e6:.1f} us each)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,752 @@
+"""Constrained thrust allocation, tau_c = [X, Y, N] -> per-thruster commands.
+
+Formulation (extended thrust, see ``docs/allocation.md``)
+---------------------------------------------------------
+Each thruster contributes BODY forces as decision variables ``f``:
+
+* tunnel: ``Fy``;  azimuth: ``(Fx, Fy)``;  main + rudder: ``(Fx, Fy_rudder)``;
+
+so ``tau = B f`` with column ``[1, 0, -y]`` for an ``Fx`` and ``[0, 1, x]`` for an
+``Fy`` variable (``N = x Fy - y Fx``).  Every control step solves
+
+    min_f   sum_j w_j (f_j / s_j)^2  +  sum_r q_r (e_r / t_r)^2,   e = B f - tau_c,
+    s.t.    tunnel      f_min <= Fy <= f_max
+            azimuth     (Fx, Fy) in the regular P-gon inscribed in |F| <= f_max
+                        and (if dt > 0) in the wedge |angle - alpha_prev| <= rate dt
+            main fwd    0 <= Fx <= f_max,  rho Fx a_lo <= Fy_r <= rho Fx a_hi
+            main rev    f_min <= Fx <= 0,  Fy_r = 0
+            failed      f = 0
+
+where ``s_j`` and ``t_r`` scale forces and tau to O(1), ``[a_lo, a_hi]`` is the
+rudder-angle window ``(delta_prev +- rate dt) / delta_max`` clipped to ``[-1, 1]``
+(the rudder model of :mod:`dpstation.model.thrusters` makes this linear), and the
+tau error ``e`` is the slack of ``tau_c = B f + s``, eliminated and penalised with
+weights ``q`` far above ``w`` ("heavily weighted slack"): when the demand is
+feasible the error is ~``|w|/|q|`` relative (1e-6 by default), when infeasible the
+demand degrades along the least weighted DOF.  By default ``q_N = 100 q_X =
+100 q_Y``: heading has priority.
+
+The main propellers' admissible set (forward with rudder lift, or reverse
+without) is not convex, so the QP is solved once per forward/reverse combination
+of the mains (4 for this vessel) and the best is kept; leaving the current mode
+costs ``mode_cost`` (hysteresis against chattering near zero thrust).
+
+Each convex QP is solved by a dense primal active-set method (Nocedal & Wright,
+Algorithm 16.3) started from a strictly feasible point, so every iterate
+satisfies every constraint: a bound is never violated even if the iteration
+limit cuts the search short.  Everything is numba ``@njit`` so the closed-loop
+kernel can call :func:`allocate_nb`.  :func:`allocate_reference` solves the same
+problem with quadprog (Goldfarb-Idnani) as the test oracle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from dpstation.model.thrusters import (
+    KIND_AZIMUTH,
+    KIND_MAIN,
+    KIND_TUNNEL,
+    ThrusterSet,
+    supply_vessel,
+    table_b03,
+)
+
+MAX_ROWS = 96  # constraint rows per QP (azimuth polygon sides dominate)
+MAX_MAIN = 6  # mode enumeration is 2**n_main
+
+
+@dataclass(frozen=True)
+class AllocationWeights:
+    """Weights of the allocation QP (normalised units, see module docstring).
+
+    Parameters
+    ----------
+    power_exponent : thrust-variable weight ``w = (f_max / f_ref)^power_exponent`` on
+        ``(f / f_max)^2``.  With 1.5 the cost is ``f^2 / sqrt(f_max)``: the quadratic
+        stand-in for momentum-theory power ``P ~ f^1.5`` that makes large thrusters
+        cheaper per newton.
+    rudder_weight : rudder side-force weight relative to its propeller (rudder lift
+        costs only drag, so the rudders are preferred for sway and yaw).
+    q_surge, q_sway, q_yaw : tau-error (slack) weights on ``e / tau_max``; heading
+        priority by default (``q_yaw = 100 q_surge``).
+    polygon_sides : sides of the polygon inscribed in the azimuth thrust circle.
+    mode_cost : objective penalty for switching a main propeller between ahead and
+        astern (normalised units).
+    max_iter : active-set iterations per QP.
+    """
+
+    power_exponent: float = 1.5
+    rudder_weight: float = 0.02
+    q_surge: float = 1e6
+    q_sway: float = 1e6
+    q_yaw: float = 1e8
+    polygon_sides: int = 16
+    mode_cost: float = 1e-3
+    max_iter: int = 100
+
+
+class AllocParams(NamedTuple):
+    """Arrays the numba allocator needs; build with :func:`make_alloc_params`.
+
+    Per thruster (``n_thr``): kind, x, y, f_min, f_max, angle_rate, angle_max,
+    rudder_ratio, var0 (index of the thruster's first variable).
+    Per variable (``m``): f_scale, w, B (``3 x m``, physical).
+    Other: q (3), tau_scale (3), poly_c/poly_s (P face normals), poly_r (face
+    distance of the unit polygon), mode_cost, max_iter.
+    """
+
+    kind: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    f_min: np.ndarray
+    f_max: np.ndarray
+    angle_rate: np.ndarray
+    angle_max: np.ndarray
+    rudder_ratio: np.ndarray
+    var0: np.ndarray
+    f_scale: np.ndarray
+    w: np.ndarray
+    B: np.ndarray
+    q: np.ndarray
+    tau_scale: np.ndarray
+    poly_c: np.ndarray
+    poly_s: np.ndarray
+    poly_r: float
+    mode_cost: float
+    max_iter: int
+
+
+def make_alloc_params(
+    ts: ThrusterSet | None = None, weights: AllocationWeights | None = None
+) -> AllocParams:
+    """Build :class:`AllocParams` from a thruster set (default: the supply vessel)."""
+    ts = supply_vessel() if ts is None else ts
+    wt = AllocationWeights() if weights is None else weights
+    a = ts.arrays
+    nt = len(ts)
+    var0 = np.zeros(nt, dtype=np.int64)
+    m = 0
+    for i, th in enumerate(ts.thrusters):
+        var0[i] = m
+        m += th.n_var
+    B = np.zeros((3, m))
+    f_scale = np.ones(m)
+    w = np.ones(m)
+    f_ref = float(np.max(np.maximum(a.f_max, -a.f_min)))
+    for i, th in enumerate(ts.thrusters):
+        v = var0[i]
+        fs = max(th.f_max, -th.f_min)
+        wi = (fs / f_ref) ** wt.power_exponent
+        if th.kind == KIND_TUNNEL:
+            B[:, v] = (0.0, 1.0, th.x)
+            f_scale[v], w[v] = fs, wi
+        else:
+            B[:, v] = (1.0, 0.0, -th.y)
+            B[:, v + 1] = (0.0, 1.0, th.x)
+            f_scale[v], w[v] = fs, wi
+            if th.kind == KIND_AZIMUTH:
+                f_scale[v + 1], w[v + 1] = fs, wi
+            else:
+                f_scale[v + 1] = max(th.rudder_ratio * th.f_max, 1.0)
+                w[v + 1] = wt.rudder_weight * wi
+    tmax, tmin = table_b03(ts)
+    P = int(wt.polygon_sides)
+    th_k = 2.0 * np.pi * np.arange(P) / P
+    return AllocParams(
+        kind=a.kind.copy(), x=a.x.copy(), y=a.y.copy(), f_min=a.f_min.copy(),
+        f_max=a.f_max.copy(), angle_rate=a.angle_rate.copy(), angle_max=a.angle_max.copy(),
+        rudder_ratio=a.rudder_ratio.copy(), var0=var0, f_scale=f_scale, w=w, B=B,
+        q=np.array([wt.q_surge, wt.q_sway, wt.q_yaw]),
+        tau_scale=np.maximum(tmax, -tmin),
+        poly_c=np.cos(th_k), poly_s=np.sin(th_k), poly_r=float(np.cos(np.pi / P)),
+        mode_cost=float(wt.mode_cost), max_iter=int(wt.max_iter),
+    )
+
+
+# --------------------------------------------------------------------------- linear algebra
+@nb.njit(cache=True)
+def _chol(A, n, L):
+    """Cholesky ``A = L L^T`` of the leading ``n x n`` block; False if not PD."""
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 0.0:
+            return False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+    return True
+
+
+@nb.njit(cache=True)
+def _chol_solve(L, n, b, out):
+    """Solve ``L L^T out = b`` (leading ``n`` block)."""
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * out[k]
+        out[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = out[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * out[k]
+        out[i] = t / L[i, i]
+
+
+@nb.njit(cache=True)
+def qp_active_set_nb(H, c, G, h, nrow, x, max_iter):
+    """Primal active-set solve of ``min 1/2 x'Hx + c'x  s.t.  G x <= h``, in place.
+
+    ``H`` must be positive definite and ``x`` (input) feasible; every iterate
+    stays feasible (Nocedal & Wright, Algorithm 16.3).  The equality-constrained
+    subproblems use the null-space method: ``Z`` from the SVD of the working rows
+    ``G_W``, so ``G_W p = 0`` holds to rounding however ill-conditioned ``H`` is
+    (the heavy tau-error penalty makes ``cond(H)`` ~1e9).
+
+    Returns
+    -------
+    (iterations, converged)
+    """
+    m = x.shape[0]
+    W = np.empty(m, dtype=np.int64)
+    in_w = np.zeros(nrow, dtype=np.bool_)
+    k = 0
+    g = np.empty(m)
+    p = np.empty(m)
+    lam = np.zeros(m)
+    L = np.zeros((m, m))
+    for it in range(max_iter):
+        for i in range(m):
+            t = c[i]
+            for j in range(m):
+                t += H[i, j] * x[j]
+            g[i] = t
+        have_lam = False
+        if k == 0:
+            if not _chol(H, m, L):
+                return it, False
+            _chol_solve(L, m, g, p)
+            for i in range(m):
+                p[i] = -p[i]
+        else:
+            GW = np.empty((k, m))
+            for a in range(k):
+                for i in range(m):
+                    GW[a, i] = G[W[a], i]
+            U, sv, Vt = np.linalg.svd(GW)
+            if sv[k - 1] < 1e-10 * sv[0]:
+                # Numerically dependent working set: drop the newest row.
+                k -= 1
+                in_w[W[k]] = False
+                continue
+            nz = m - k
+            if nz > 0:
+                Z = np.ascontiguousarray(Vt[k:, :].T)
+                Hz = Z.T @ H @ Z
+                gz = Z.T @ g
+                Lz = np.zeros((nz, nz))
+                if not _chol(Hz, nz, Lz):
+                    return it, False
+                pz = np.empty(nz)
+                _chol_solve(Lz, nz, gz, pz)
+                pp = Z @ pz
+                for i in range(m):
+                    p[i] = -pp[i]
+            else:
+                for i in range(m):
+                    p[i] = 0.0
+            # Multipliers of G_W' lam = -g (least squares), used when p ~ 0.
+            vg = np.ascontiguousarray(Vt[:k, :]) @ g
+            for a in range(k):
+                vg[a] = -vg[a] / sv[a]
+            lv = U @ vg
+            for a in range(k):
+                lam[a] = lv[a]
+            have_lam = True
+        pmax = 0.0
+        xmax = 1.0
+        for i in range(m):
+            pmax = max(pmax, abs(p[i]))
+            xmax = max(xmax, abs(x[i]))
+        if pmax <= 1e-9 * xmax:
+            if not have_lam:
+                return it + 1, True
+            amin = 0
+            lmax = 1.0
+            for a in range(k):
+                lmax = max(lmax, abs(lam[a]))
+                if lam[a] < lam[amin]:
+                    amin = a
+            if lam[amin] >= -1e-9 * lmax:
+                return it + 1, True
+            in_w[W[amin]] = False
+            for a in range(amin, k - 1):
+                W[a] = W[a + 1]
+            k -= 1
+            continue
+        alpha = 1.0
+        blk = -1
+        for r in range(nrow):
+            if in_w[r]:
+                continue
+            gp = 0.0
+            gx = 0.0
+            for i in range(m):
+                gp += G[r, i] * p[i]
+                gx += G[r, i] * x[i]
+            if gp > 1e-14:
+                st = max(h[r] - gx, 0.0) / gp
+                if st < alpha:
+                    alpha = st
+                    blk = r
+        for i in range(m):
+            x[i] += alpha * p[i]
+        if blk >= 0 and k < m:
+            W[k] = blk
+            in_w[blk] = True
+            k += 1
+    return max_iter, False
+
+
+# --------------------------------------------------------------------------- QP assembly
+@nb.njit(cache=True)
+def _main_modes(p, mask):
+    """Indices of the main thrusters (``KIND_MAIN``) and their count."""
+    idx = np.empty(MAX_MAIN, dtype=np.int64)
+    n = 0
+    for i in range(p.kind.shape[0]):
+        if p.kind[i] == KIND_MAIN and n < MAX_MAIN:
+            idx[n] = i
+            n += 1
+    return idx, n
+
+
+@nb.njit(cache=True)
+def build_qp_nb(tau_c, angle_prev, mask, dt, p, fwd, H, c, G, h, x0):
+    """Assemble the convex QP of one main-propeller mode combination.
+
+    ``fwd[i]`` (per thruster, used for mains) is 1 for ahead, 0 for astern.
+    Fills ``H (m,m)``, ``c (m)``, ``G (MAX_ROWS,m)``, ``h``, a strictly feasible
+    start ``x0`` (normalised variables ``x = f / f_scale``) and returns
+    ``(nrow, const)`` with ``objective = 1/2 x'Hx + c'x + const``.
+    """
+    m = p.f_scale.shape[0]
+    nt = p.kind.shape[0]
+    fixed = np.zeros(m, dtype=np.bool_)
+    # Normalised B and tau.
+    Bn = np.empty((3, m))
+    for r in range(3):
+        for j in range(m):
+            Bn[r, j] = p.B[r, j] * p.f_scale[j] / p.tau_scale[r]
+    tn = np.empty(3)
+    const = 0.0
+    for r in range(3):
+        tn[r] = tau_c[r] / p.tau_scale[r]
+        const += p.q[r] * tn[r] * tn[r]
+    for i in range(m):
+        t = 0.0
+        for r in range(3):
+            t += Bn[r, i] * p.q[r] * tn[r]
+        c[i] = -2.0 * t
+        for j in range(m):
+            t = 0.0
+            for r in range(3):
+                t += Bn[r, i] * p.q[r] * Bn[r, j]
+            H[i, j] = 2.0 * t
+        H[i, i] += 2.0 * p.w[i]
+    for j in range(m):
+        x0[j] = 0.0
+    for r in range(G.shape[0]):
+        for j in range(m):
+            G[r, j] = 0.0
+    nrow = 0
+    for i in range(nt):
+        v = p.var0[i]
+        k = p.kind[i]
+        s = p.f_scale[v]
+        if mask[i] == 0.0:
+            fixed[v] = True
+            if k != KIND_TUNNEL:
+                fixed[v + 1] = True
+            continue
+        if k == KIND_TUNNEL:
+            G[nrow, v] = 1.0
+            h[nrow] = p.f_max[i] / s
+            G[nrow + 1, v] = -1.0
+            h[nrow + 1] = -p.f_min[i] / s
+            nrow += 2
+        elif k == KIND_AZIMUTH:
+            rmax = p.f_max[i] / s
+            for q in range(p.poly_c.shape[0]):
+                G[nrow, v] = p.poly_c[q]
+                G[nrow, v + 1] = p.poly_s[q]
+                h[nrow] = p.poly_r * rmax
+                nrow += 1
+            a0 = angle_prev[i]
+            x0[v] = 1e-3 * rmax * np.cos(a0)
+            x0[v + 1] = 1e-3 * rmax * np.sin(a0)
+            step = p.angle_rate[i] * dt
+            if dt > 0.0 and step < np.pi:
+                d = min(step, 0.45 * np.pi)  # a wedge wider than pi is not convex
+                a1 = a0 - d
+                a2 = a0 + d
+                G[nrow, v] = np.sin(a1)
+                G[nrow, v + 1] = -np.cos(a1)
+                h[nrow] = 0.0
+                G[nrow + 1, v] = -np.sin(a2)
+                G[nrow + 1, v + 1] = np.cos(a2)
+                h[nrow + 1] = 0.0
+                nrow += 2
+        else:  # KIND_MAIN
+            vr = v + 1
+            if fwd[i] == 1:
+                G[nrow, v] = 1.0
+                h[nrow] = p.f_max[i] / s
+                nrow += 1
+                if p.rudder_ratio[i] > 0.0:
+                    dmax = p.angle_max[i]
+                    d0 = min(max(angle_prev[i], -dmax), dmax)
+                    a_lo = -1.0
+                    a_hi = 1.0
+                    if dt > 0.0:
+                        a_lo = max(-1.0, (d0 - p.angle_rate[i] * dt) / dmax)
+                        a_hi = min(1.0, (d0 + p.angle_rate[i] * dt) / dmax)
+                    # x_r = Fy_r / (rho f_max) and x_v = Fx / f_max, so x_r = x_v * a.
+                    G[nrow, vr] = 1.0
+                    G[nrow, v] = -a_hi
+                    h[nrow] = 0.0
+                    G[nrow + 1, vr] = -1.0
+                    G[nrow + 1, v] = a_lo
+                    h[nrow + 1] = 0.0
+                    nrow += 2
+                    if a_hi - a_lo < 1e-9:
+                        # Stuck rudder: the wedge no longer implies Fx >= 0.
+                        G[nrow, v] = -1.0
+                        h[nrow] = 0.0
+                        nrow += 1
+                    x0[v] = 1e-3
+                    x0[vr] = 1e-3 * 0.5 * (a_lo + a_hi)
+                else:
+                    G[nrow, v] = -1.0
+                    h[nrow] = 0.0
+                    nrow += 1
+                    fixed[vr] = True
+                    x0[v] = 1e-3
+            else:
+                G[nrow, v] = 1.0
+                h[nrow] = 0.0
+                G[nrow + 1, v] = -1.0
+                h[nrow + 1] = -p.f_min[i] / s
+                nrow += 2
+                fixed[vr] = True
+                x0[v] = 0.5 * p.f_min[i] / s if p.f_min[i] > -1e-3 * s else -1e-3
+    # Fixed variables: decouple them (identity row/column, zero gradient) so the
+    # active-set steps leave them at zero without needing constraint rows.
+    for j in range(m):
+        if fixed[j]:
+            for i in range(m):
+                H[i, j] = 0.0
+                H[j, i] = 0.0
+            H[j, j] = 1.0
+            c[j] = 0.0
+            x0[j] = 0.0
+    return nrow, const
+
+
+@nb.njit(cache=True)
+def _mode_feasible(p, mask, i, fwd_bit):
+    if mask[i] == 0.0:
+        return fwd_bit == 0  # one (arbitrary) mode for a failed main
+    if fwd_bit == 0:
+        return p.f_min[i] < 0.0
+    return p.f_max[i] > 0.0
+
+
+@nb.njit(cache=True)
+def allocate_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
+    """Allocate ``tau_c`` to extended thrust ``out`` (numba; one vessel).
+
+    Parameters
+    ----------
+    tau_c : float64[3], demanded ``[X, Y, N]`` [N, N, N m] (BODY).
+    f_prev : float64[m], previous allocation (extended thrust, SI); only the sign of
+        each main propeller's ``Fx`` is used (mode hysteresis).
+    angle_prev : float64[n_thr], current azimuth / rudder angles [rad] (feedback);
+        centre of the rate windows.
+    mask : float64[n_thr], 1 healthy, 0 failed (failed -> zero command).
+    dt : control step [s]; ``dt <= 0`` disables the angle-rate windows.
+    p : :class:`AllocParams`.
+    out : float64[m], extended thrust result [N] (tunnel Fy; azimuth Fx, Fy;
+        main Fx, rudder Fy).
+
+    Returns
+    -------
+    objective : value of the QP objective (incl. mode cost) at ``out``.
+    """
+    m = p.f_scale.shape[0]
+    nt = p.kind.shape[0]
+    H = np.empty((m, m))
+    c = np.empty(m)
+    G = np.zeros((MAX_ROWS, m))
+    h = np.zeros(MAX_ROWS)
+    x = np.empty(m)
+    best = np.zeros(m)
+    best_j = np.inf
+    mains, nm = _main_modes(p, mask)
+    fwd = np.zeros(nt, dtype=np.int64)
+    for combo in range(1 << nm):
+        ok = True
+        switch = 0
+        for b in range(nm):
+            i = mains[b]
+            bit = (combo >> b) & 1
+            fwd[i] = bit
+            if not _mode_feasible(p, mask, i, bit):
+                ok = False
+            fp = f_prev[p.var0[i]]
+            if mask[i] != 0.0 and ((fp > 0.0 and bit == 0) or (fp < 0.0 and bit == 1)):
+                switch += 1
+        if not ok:
+            continue
+        nrow, const = build_qp_nb(tau_c, angle_prev, mask, dt, p, fwd, H, c, G, h, x)
+        qp_active_set_nb(H, c, G, h, nrow, x, p.max_iter)
+        jv = const + switch * p.mode_cost
+        for i in range(m):
+            t = 0.5 * H[i, i] * x[i] + c[i]
+            for j in range(i):
+                t += H[i, j] * x[j]
+            jv += t * x[i]
+        if jv < best_j:
+            best_j = jv
+            for i in range(m):
+                best[i] = x[i]
+    for j in range(m):
+        out[j] = best[j] * p.f_scale[j]
+    # Remove rounding-level excursions (the null-space steps mix variables at
+    # ~1e-16 relative): no rudder force without forward thrust, thrust in bounds.
+    for i in range(nt):
+        v = p.var0[i]
+        if p.kind[i] == KIND_MAIN:
+            out[v] = min(max(out[v], p.f_min[i]), p.f_max[i])
+            lim = p.rudder_ratio[i] * max(out[v], 0.0)
+            out[v + 1] = min(max(out[v + 1], -lim), lim)
+        elif p.kind[i] == KIND_TUNNEL:
+            out[v] = min(max(out[v], p.f_min[i]), p.f_max[i])
+    # Failed thrusters: exactly zero.
+    for i in range(nt):
+        if mask[i] == 0.0:
+            v = p.var0[i]
+            out[v] = 0.0
+            if p.kind[i] != KIND_TUNNEL:
+                out[v + 1] = 0.0
+    return best_j
+
+
+@nb.njit(cache=True, parallel=True)
+def allocate_batch_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
+    """Batched :func:`allocate_nb`: arrays with a leading batch axis, rows in parallel."""
+    n = tau_c.shape[0]
+    obj = np.empty(n)
+    for b in nb.prange(n):
+        obj[b] = allocate_nb(tau_c[b], f_prev[b], angle_prev[b], mask[b], dt, p, out[b])
+    return obj
+
+
+@nb.njit(cache=True)
+def extended_to_demand_nb(f, angle_prev, mask, dt, p, force_out, angle_out):
+    """Thruster demands (thrust [N], angle [rad]) from extended thrust ``f``.
+
+    Azimuth: ``|F|`` and ``atan2(Fy, Fx)``; main: ``Fx`` and rudder angle
+    ``delta = delta_max Fy_r / (rho Fx)``.  Where the angle is undefined (zero
+    thrust, astern) the previous angle is kept.  Angles are clipped to the rate
+    window when ``dt > 0`` (only rounding can leave it).
+    """
+    for i in range(p.kind.shape[0]):
+        v = p.var0[i]
+        k = p.kind[i]
+        a0 = angle_prev[i]
+        if mask[i] == 0.0:
+            force_out[i] = 0.0
+            angle_out[i] = a0
+            continue
+        if k == KIND_TUNNEL:
+            force_out[i] = f[v]
+            angle_out[i] = 0.0
+        elif k == KIND_AZIMUTH:
+            F = np.hypot(f[v], f[v + 1])
+            force_out[i] = min(F, p.f_max[i])
+            if F > 1e-9 * p.f_max[i]:
+                a = np.arctan2(f[v + 1], f[v])
+                if dt > 0.0 and p.angle_rate[i] * dt < np.pi:
+                    d = (a - a0 + np.pi) % (2.0 * np.pi) - np.pi
+                    lim = p.angle_rate[i] * dt
+                    a = a0 + min(max(d, -lim), lim)
+                angle_out[i] = (a + np.pi) % (2.0 * np.pi) - np.pi
+            else:
+                angle_out[i] = a0
+        else:
+            fx = f[v]
+            force_out[i] = min(max(fx, p.f_min[i]), p.f_max[i])
+            dmax = p.angle_max[i]
+            lift_max = p.rudder_ratio[i] * fx
+            if fx > 1e-9 * p.f_max[i] and lift_max > 0.0:
+                a = dmax * f[v + 1] / lift_max
+                lo = -dmax
+                hi = dmax
+                if dt > 0.0:
+                    d0 = min(max(a0, -dmax), dmax)
+                    lo = max(lo, d0 - p.angle_rate[i] * dt)
+                    hi = min(hi, d0 + p.angle_rate[i] * dt)
+                angle_out[i] = min(max(a, lo), hi)
+            else:
+                angle_out[i] = a0
+
+
+def tau_of_extended(f: np.ndarray, p: AllocParams) -> np.ndarray:
+    """``tau = B f`` for extended thrust ``f`` (``(m,)`` or ``(n, m)``)."""
+    return np.asarray(f) @ p.B.T
+
+
+# --------------------------------------------------------------------------- Python API
+class AllocationResult(NamedTuple):
+    """Result of :meth:`Allocator.allocate` (one vessel)."""
+
+    f: np.ndarray  # extended thrust (m,)
+    force: np.ndarray  # thruster thrust demand (n_thr,)
+    angle: np.ndarray  # thruster angle demand (n_thr,)
+    tau: np.ndarray  # achieved B f (3,)
+    slack: np.ndarray  # tau_c - B f (3,)
+    objective: float
+
+
+@dataclass(frozen=True)
+class Allocator:
+    """Convenience wrapper around :func:`allocate_nb` for Python callers."""
+
+    thrusters: ThrusterSet
+    weights: AllocationWeights = AllocationWeights()
+
+    @property
+    def params(self) -> AllocParams:
+        return _params_cached(self.thrusters, self.weights)
+
+    def allocate(
+        self,
+        tau_c: np.ndarray,
+        f_prev: np.ndarray | None = None,
+        angle_prev: np.ndarray | None = None,
+        mask: np.ndarray | None = None,
+        dt: float = 0.0,
+    ) -> AllocationResult:
+        """Allocate one demand; see :func:`allocate_nb` for the arguments."""
+        p = self.params
+        m, nt = p.f_scale.shape[0], p.kind.shape[0]
+        tau_c = np.asarray(tau_c, dtype=np.float64)
+        fp = np.zeros(m) if f_prev is None else np.asarray(f_prev, dtype=np.float64)
+        ap = np.zeros(nt) if angle_prev is None else np.asarray(angle_prev, dtype=np.float64)
+        mk = np.ones(nt) if mask is None else np.asarray(mask, dtype=np.float64)
+        f = np.empty(m)
+        obj = allocate_nb(tau_c, fp, ap, mk, float(dt), p, f)
+        force = np.empty(nt)
+        angle = np.empty(nt)
+        extended_to_demand_nb(f, ap, mk, float(dt), p, force, angle)
+        tau = p.B @ f
+        return AllocationResult(f, force, angle, tau, tau_c - tau, float(obj))
+
+
+_PARAM_CACHE: dict[tuple[ThrusterSet, AllocationWeights], AllocParams] = {}
+
+
+def _params_cached(ts: ThrusterSet, wt: AllocationWeights) -> AllocParams:
+    key = (ts, wt)
+    if key not in _PARAM_CACHE:
+        _PARAM_CACHE[key] = make_alloc_params(ts, wt)
+    return _PARAM_CACHE[key]
+
+
+# --------------------------------------------------------------------------- reference
+def allocate_reference(
+    tau_c: np.ndarray,
+    angle_prev: np.ndarray,
+    mask: np.ndarray,
+    dt: float,
+    p: AllocParams,
+    f_prev: np.ndarray | None = None,
+    solver: str = "trust-constr",
+) -> tuple[np.ndarray, float]:
+    """Same problem as :func:`allocate_nb`, solved by well-kept solvers (test oracle).
+
+    The QP of each mode combination comes from :func:`build_qp_nb`; only the
+    solver differs: ``solver="trust-constr"`` (default) uses
+    ``scipy.optimize.minimize(method="trust-constr")``, an interior-point code that
+    copes with the heavy-penalty conditioning (cond(H) ~1e9) and with degenerate
+    vertices, at ~0.1 s per QP.  ``solver="quadprog"`` uses quadprog's
+    Goldfarb-Idnani dual active set (exact and fast on well-conditioned weights,
+    but with the default 1e8 slack weight it can stop at a suboptimal point, or
+    raise "constraints are inconsistent" at the apex of a thin rudder wedge, in
+    which case trust-constr is used).  Returns ``(f, objective)``.
+    """
+    from scipy.optimize import LinearConstraint, minimize
+
+    if solver == "quadprog":
+        import quadprog
+
+    m, nt = p.f_scale.shape[0], p.kind.shape[0]
+    tau_c = np.asarray(tau_c, dtype=np.float64)
+    angle_prev = np.asarray(angle_prev, dtype=np.float64)
+    mask = np.asarray(mask, dtype=np.float64)
+    f_prev = np.zeros(m) if f_prev is None else np.asarray(f_prev, dtype=np.float64)
+    mains = [i for i in range(nt) if p.kind[i] == KIND_MAIN]
+    best_x, best_j = np.zeros(m), np.inf
+    H = np.empty((m, m))
+    c = np.empty(m)
+    G = np.zeros((MAX_ROWS, m))
+    h = np.zeros(MAX_ROWS)
+    x0 = np.empty(m)
+    for combo in range(1 << len(mains)):
+        fwd = np.zeros(nt, dtype=np.int64)
+        ok, switch = True, 0
+        for b, i in enumerate(mains):
+            bit = (combo >> b) & 1
+            fwd[i] = bit
+            ok &= bool(_mode_feasible(p, mask, i, bit))
+            fp = f_prev[p.var0[i]]
+            if mask[i] != 0.0 and ((fp > 0 and bit == 0) or (fp < 0 and bit == 1)):
+                switch += 1
+        if not ok:
+            continue
+        nrow, const = build_qp_nb(tau_c, angle_prev, mask, dt, p, fwd, H, c, G, h, x0)
+        Hc, cc, Gr, hr = H.copy(), c.copy(), G[:nrow].copy(), h[:nrow].copy()
+        try:
+            if solver != "quadprog":
+                raise ValueError
+            # quadprog: min 1/2 x'Gx - a'x  s.t.  C'x >= b.
+            x = quadprog.solve_qp(Hc, -cc, -Gr.T.copy(), -hr, 0)[0]
+        except ValueError:
+            res = minimize(
+                lambda x, Hc=Hc, cc=cc: 0.5 * x @ Hc @ x + cc @ x, x0.copy(),
+                jac=lambda x, Hc=Hc, cc=cc: Hc @ x + cc, hess=lambda x, Hc=Hc: Hc,
+                method="trust-constr", constraints=[LinearConstraint(Gr, -np.inf, hr)],
+                options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000},
+            )
+            x = res.x
+        jv = 0.5 * x @ Hc @ x + cc @ x + const + switch * p.mode_cost
+        if jv < best_j:
+            best_j, best_x = jv, x.copy()
+    f = best_x * p.f_scale
+    for i in range(nt):
+        if mask[i] == 0.0:
+            v = p.var0[i]
+            f[v] = 0.0
+            if p.kind[i] != KIND_TUNNEL:
+                f[v + 1] = 0.0
+    return f, float(best_j)

@@ -1,0 +1,291 @@
+"""Where the operator station gets its picture from, and where its commands go.
+
+The station never imports the physics (DESIGN.md, "Data flows one way"): it
+talks to a :class:`StateSource`. :class:`LocalSource` runs a live simulation in
+its own thread of the same process; a later ``ZenohSource`` will implement the
+same protocol over the network, and the station will not notice the change.
+
+Threading model of :class:`LocalSource`
+---------------------------------------
+One worker thread owns the simulation. Every wall tick (20 Hz by default) it
+takes the lock, advances the simulation by the tick, and every
+``tick_hz / publish_hz`` ticks takes a snapshot, which it hands to the
+subscribers *after* releasing the lock. :meth:`LocalSource.send` takes the same
+lock, so a command is applied between two steps and its :class:`Reply` comes
+back at once (at most one step's wait). Subscribers are called from the worker
+thread and must return quickly (store the message, set an event).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+from dpstation.link.messages import (
+    SCHEMA_MAJOR,
+    AlarmList,
+    Command,
+    CommandEnvelope,
+    IceScene,
+    Reply,
+    VesselState,
+)
+
+#: A message a source publishes: the full vessel picture, the ice picture or the alarms.
+Published = VesselState | IceScene | AlarmList
+Subscriber = Callable[[Published], None]
+
+
+@runtime_checkable
+class StateSource(Protocol):
+    """What the station needs from a control computer, local or remote."""
+
+    def latest(self) -> VesselState | None:
+        """The newest vessel state, or None before the first one."""
+        ...
+
+    def latest_ice(self) -> IceScene | None:
+        """The newest ice scene, or None when there is no ice field (or none yet)."""
+        ...
+
+    def latest_alarms(self) -> AlarmList | None:
+        """The newest alarm list, or None before the first one."""
+        ...
+
+    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
+        """Call ``callback(msg)`` for every published message; returns the unsubscriber."""
+        ...
+
+    def send(self, command: Command, station_id: str = "") -> Reply:
+        """Send one command and return the control computer's reply (never raises)."""
+        ...
+
+    def connected(self) -> bool:
+        """True while the control computer is alive and publishing."""
+        ...
+
+
+class LiveSimLike(Protocol):
+    """The part of ``dpstation.sim.live.LiveSim`` that :class:`LocalSource` uses."""
+
+    def step_wall(self, dt_wall: float) -> None: ...
+
+    def handle(self, envelope_or_command: Any, station_id: str = "") -> Reply: ...
+
+    def snapshot(self) -> VesselState: ...
+
+    def ice_scene(self) -> IceScene | None: ...
+
+    def alarms(self) -> AlarmList: ...
+
+
+@dataclass
+class SourceStats:
+    """Counters of a :class:`LocalSource`, read by the benchmark and the tests.
+
+    Attributes
+    ----------
+    ticks : wall ticks run.
+    published : vessel states published on the tick schedule (not those sent after a command).
+    published_ice : ice scenes published.
+    published_alarms : alarm lists published (only when they changed).
+    overruns : ticks that started more than one tick late (the simulation fell behind).
+    step_seconds : wall time spent inside ``step_wall`` [s].
+    wall_seconds : wall time since the worker started [s].
+    """
+
+    ticks: int = 0
+    published: int = 0
+    published_ice: int = 0
+    published_alarms: int = 0
+    overruns: int = 0
+    step_seconds: float = 0.0
+    wall_seconds: float = 0.0
+
+
+class LocalSource:
+    """Run a live simulation in a thread at real time and publish its state.
+
+    Parameters
+    ----------
+    livesim : the simulation (``dpstation.sim.live.LiveSim`` or anything with its methods).
+        Not thread-safe; this class serialises every call to it with one lock.
+    tick_hz : wall-clock tick rate of the worker [Hz].
+    publish_hz : rate of vessel-state snapshots [Hz]; rounded to a whole number of ticks.
+    ice_hz : rate of ice scenes and alarm checks [Hz]; rounded the same way.
+    """
+
+    def __init__(
+        self,
+        livesim: LiveSimLike,
+        tick_hz: float = 20.0,
+        publish_hz: float = 10.0,
+        ice_hz: float = 2.0,
+    ) -> None:
+        if not (tick_hz > 0 and publish_hz > 0 and ice_hz > 0):
+            raise ValueError("tick_hz, publish_hz and ice_hz must be positive")
+        self._sim = livesim
+        self.tick = 1.0 / tick_hz
+        # Publish on whole ticks so the count per simulated second is exact, not jittery.
+        self.publish_every = max(1, round(tick_hz / publish_hz))
+        self.ice_every = max(1, round(tick_hz / ice_hz))
+        self._lock = threading.Lock()
+        self._subs_lock = threading.Lock()
+        self._subs: list[Subscriber] = []
+        self._latest: VesselState | None = None
+        self._latest_ice: IceScene | None = None
+        self._latest_alarms: AlarmList | None = None
+        self._seq = itertools.count(1)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self.stats = SourceStats()
+
+    # ------------------------------------------------------------ protocol
+
+    def latest(self) -> VesselState | None:
+        return self._latest
+
+    def latest_ice(self) -> IceScene | None:
+        return self._latest_ice
+
+    def latest_alarms(self) -> AlarmList | None:
+        return self._latest_alarms
+
+    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
+        with self._subs_lock:
+            self._subs.append(callback)
+
+        def unsubscribe() -> None:
+            with self._subs_lock:
+                if callback in self._subs:
+                    self._subs.remove(callback)
+
+        return unsubscribe
+
+    def send(self, command: Command, station_id: str = "") -> Reply:
+        seq = next(self._seq)
+        env = CommandEnvelope(
+            schema_major=SCHEMA_MAJOR, station_id=station_id, seq=seq, command=command
+        )
+        try:
+            with self._lock:
+                reply = self._sim.handle(env, station_id)
+                state = self._sim.snapshot()
+        except Exception as exc:  # noqa: BLE001 - the station must get a reply, not a crash
+            return Reply(seq=seq, station_id=station_id, accepted=False,
+                         reason=f"control computer error: {exc}")
+        # Publish the effect at once, so every browser sees the new value without waiting.
+        self._publish(state, periodic=False)
+        return reply
+
+    def connected(self) -> bool:
+        if self._thread is None:
+            # Driven by hand (tests, benchmark): alive as long as nothing broke.
+            return self._error is None
+        return self._thread.is_alive() and self._error is None
+
+    # ------------------------------------------------------------ running
+
+    def start(self) -> LocalSource:
+        """Start the worker thread (idempotent); publishes a first snapshot at once."""
+        if self._thread is not None and self._thread.is_alive():
+            return self
+        self._stop.clear()
+        with self._lock:
+            first = self._sim.snapshot()
+            ice = self._sim.ice_scene()
+            alarms = self._sim.alarms()
+        self._publish(first, ice, alarms, periodic=False)
+        self._thread = threading.Thread(target=self._run, name="dpstation-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the worker thread and wait for it."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def run_ticks(self, n: int) -> None:
+        """Run ``n`` ticks synchronously, without sleeping (tests and benchmarks)."""
+        for _ in range(n):
+            self._tick()
+
+    def _run(self) -> None:
+        t0 = time.perf_counter()
+        deadline = t0
+        try:
+            while not self._stop.is_set():
+                self._tick()
+                deadline += self.tick
+                now = time.perf_counter()
+                self.stats.wall_seconds = now - t0
+                if now - deadline > self.tick:
+                    # Fell behind by more than a tick: count it and re-anchor, rather
+                    # than bursting to catch up (the sim then runs slower than asked).
+                    self.stats.overruns += 1
+                    deadline = now
+                else:
+                    self._stop.wait(max(0.0, deadline - now))
+        except BaseException as exc:  # noqa: BLE001 - recorded; connected() turns False
+            self._error = exc
+
+    def _tick(self) -> None:
+        st = self.stats
+        st.ticks += 1
+        state = ice = alarms = None
+        with self._lock:
+            t = time.perf_counter()
+            self._sim.step_wall(self.tick)
+            st.step_seconds += time.perf_counter() - t
+            if st.ticks % self.publish_every == 0:
+                state = self._sim.snapshot()
+            if st.ticks % self.ice_every == 0:
+                ice = self._sim.ice_scene()
+                alarms = self._sim.alarms()
+        self._publish(state, ice, alarms)
+
+    def _publish(
+        self,
+        state: VesselState | None,
+        ice: IceScene | None = None,
+        alarms: AlarmList | None = None,
+        periodic: bool = True,
+    ) -> None:
+        out: list[Published] = []
+        if state is not None:
+            self._latest = state
+            # Only the periodic snapshots count, so the rate per simulated second is exact.
+            self.stats.published += periodic
+            out.append(state)
+        if ice is not None:
+            self._latest_ice = ice
+            self.stats.published_ice += 1
+            out.append(ice)
+        if alarms is not None and (
+            self._latest_alarms is None or alarms.alarms != self._latest_alarms.alarms
+        ):
+            self._latest_alarms = alarms
+            self.stats.published_alarms += 1
+            out.append(alarms)
+        if not out:
+            return
+        with self._subs_lock:
+            subs = list(self._subs)
+        for cb in subs:
+            for msg in out:
+                try:
+                    cb(msg)
+                except Exception:  # noqa: BLE001 - one bad subscriber must not stop the sim
+                    pass
+
+
+def finite(*values: float) -> bool:
+    """True when every value is a finite number (station-side guard before sending)."""
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)

@@ -1,0 +1,126 @@
+"""Property tests of the allocator (hypothesis): bounds always, exact when feasible."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dpstation.control.allocation import (
+    AllocationWeights,
+    Allocator,
+    allocate_reference,
+    make_alloc_params,
+)
+from dpstation.model.thrusters import TF, supply_vessel
+
+pytest.importorskip("quadprog")
+
+TS = supply_vessel()
+P = make_alloc_params(TS)
+AL = Allocator(TS)
+W_MOD = AllocationWeights(q_surge=1e2, q_sway=1e2, q_yaw=1e3)
+P_MOD = make_alloc_params(TS, W_MOD)
+AL_MOD = Allocator(TS, W_MOD)
+M = P.f_scale.shape[0]
+NT = len(TS)
+SET = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+unit = st.floats(-1.0, 1.0, allow_nan=False)
+masks = st.lists(st.sampled_from([1.0, 1.0, 1.0, 0.0]), min_size=NT, max_size=NT)
+
+
+@st.composite
+def admissible(draw):
+    """Random admissible extended thrust (and mask); tau = B f is then feasible."""
+    mask = np.array(draw(masks))
+    f = np.zeros(M)
+    f[0] = draw(unit) * 13.7 * TF
+    r = (draw(unit) + 1) / 2 * 16.3 * np.cos(np.pi / P.poly_c.size) * TF
+    a = draw(unit) * np.pi
+    f[1], f[2] = r * np.cos(a), r * np.sin(a)
+    f[3] = draw(unit) * 13.7 * TF
+    for v in (4, 6):
+        u = draw(unit)
+        if u >= 0:
+            f[v] = u * 35.9 * TF
+            f[v + 1] = f[v] * 15.5 / 35.9 * draw(unit)
+        else:
+            f[v] = u * 21.0 * TF
+    for i in range(NT):
+        if mask[i] == 0:
+            f[P.var0[i]] = 0.0
+            if P.kind[i] != 0:
+                f[P.var0[i] + 1] = 0.0
+    return f, mask
+
+
+@SET
+@given(admissible())
+def test_feasible_demand_met_exactly(fm) -> None:
+    f, mask = fm
+    tau = P.B @ f
+    r = AL.allocate(tau, mask=mask)
+    np.testing.assert_allclose(r.slack / P.tau_scale, 0.0, atol=2e-5)
+
+
+@SET
+@given(
+    st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3),
+    st.lists(st.floats(-np.pi, np.pi), min_size=NT, max_size=NT),
+    st.sampled_from([0.0, 0.05, 0.5, 5.0]),
+    masks,
+    st.lists(st.floats(-1.0, 1.0), min_size=2, max_size=2),
+)
+def test_bounds_always_respected(tau_n, ang, dt, mask, fprev_sign) -> None:
+    tau = np.array(tau_n) * P.tau_scale
+    ang = np.array(ang)
+    ang[3:] = np.clip(ang[3:], -0.61, 0.61)
+    mask = np.array(mask)
+    fp = np.zeros(M)
+    fp[4], fp[6] = np.array(fprev_sign) * 10 * TF
+    r = AL.allocate(tau, f_prev=fp, angle_prev=ang, mask=mask, dt=dt)
+    f, force, angle = r.f, r.force, r.angle
+    tol = 1e-9 * TF
+    assert np.all(np.isfinite(f))
+    # Tunnels.
+    for v in (0, 3):
+        assert -13.7 * TF - tol <= f[v] <= 13.7 * TF + tol
+    # Azimuth: inside the circle, inside the slew window.
+    assert np.hypot(f[1], f[2]) <= 16.3 * TF + tol
+    assert 0.0 <= force[1] <= 16.3 * TF + tol
+    if dt > 0 and np.hypot(f[1], f[2]) > 1e-6 * TF:
+        d = (np.arctan2(f[2], f[1]) - ang[1] + np.pi) % (2 * np.pi) - np.pi
+        assert abs(d) <= P.angle_rate[1] * dt + 1e-6
+    # Mains and rudders.
+    for i, v in ((3, 4), (4, 6)):
+        assert -21.0 * TF - tol <= f[v] <= 35.9 * TF + tol
+        assert abs(f[v + 1]) <= (15.5 / 35.9) * max(f[v], 0.0) + tol
+        assert abs(f[v + 1]) <= 15.5 * TF + tol
+        assert abs(angle[i]) <= np.deg2rad(35.0) + 1e-12
+        if dt > 0:
+            assert abs(angle[i] - ang[i]) <= P.angle_rate[i] * dt + 1e-9
+    # Failed thrusters: zero command.
+    for i in range(NT):
+        if mask[i] == 0:
+            assert force[i] == 0.0
+            assert f[P.var0[i]] == 0.0
+
+
+@SET
+@given(
+    st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3),
+    st.lists(st.floats(-np.pi, np.pi), min_size=NT, max_size=NT),
+    st.sampled_from([0.0, 0.1, 1.0]),
+    masks,
+)
+def test_numba_matches_quadprog_objective(tau_n, ang, dt, mask) -> None:
+    """Moderate slack weights (well conditioned): quadprog is an exact oracle."""
+    tau = np.array(tau_n) * P.tau_scale
+    ang = np.array(ang)
+    ang[3:] = np.clip(ang[3:], -0.61, 0.61)
+    mask = np.array(mask)
+    r = AL_MOD.allocate(tau, angle_prev=ang, mask=mask, dt=dt)
+    _, j_ref = allocate_reference(tau, ang, mask, dt, P_MOD, solver="quadprog")
+    assert r.objective == pytest.approx(j_ref, rel=1e-7, abs=1e-9)
