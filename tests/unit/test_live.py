@@ -1,0 +1,123 @@
+"""The live control computer: commands are applied or refused with a reason, never half-way."""
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dpstation.link import messages as m
+from dpstation.sim.live import LiveSim
+from dpstation.sim.scenario import load_scenario
+from tests.conftest import SCENARIOS
+
+
+@pytest.fixture
+def live() -> LiveSim:
+    sim = LiveSim(load_scenario(SCENARIOS / "station.toml"), scenario_dir=SCENARIOS)
+    sim.step(20)
+    return sim
+
+
+def _fingerprint(sim: LiveSim) -> bytes:
+    parts = [a.tobytes() for a in sim.state] + [a.tobytes() for a in sim.params]
+    parts.append(repr((sim.paused, sim.speed, sim.strategy, sim.wave_filter_mode,
+                       sim.predictive, sim.in_command, sim.k)).encode())
+    return b"".join(parts)
+
+
+@pytest.mark.parametrize(
+    ("command", "fragment"),
+    [
+        (m.SetSetpoint(north=math.nan, east=0.0, heading_deg=0.0), "finite"),
+        (m.SetSetpoint(north=5000.0, east=0.0, heading_deg=0.0), "more than 1000 m"),
+        (m.SetSetpoint(north=1.0, east=0.0, heading_deg=720.0), "heading 720 deg is outside"),
+        (m.SetStrategy(name="LQR"), "unknown controller mode 'LQR'"),
+        (m.SetWaveFilter(mode="kalman"), "unknown wave filter mode"),
+        (m.SetWaveFilter(mode="notch", placement="middle"), "unknown placement"),
+        (m.SetWaves(hs=-1.0, w0=1.0), "Hs -1 m is outside"),
+        (m.SetWaves(hs=2.0, w0=math.inf), "finite"),
+        (m.InjectImpact(force=1e9, x=40, y=9, angle_deg=80), "impact force"),
+        (m.SetSimulation(paused=False, speed=1000.0), "speed 1000x is outside"),
+        (m.LoadScenario(name="../etc/passwd"), "invalid scenario name"),
+        (m.LoadScenario(name="nope"), "no scenario 'nope'"),
+        (m.AckAlarm(id=12345), "no alarm with id 12345"),
+        (m.GiveCommand(), "not in command"),
+    ],
+)
+def test_refused_commands_say_why_and_change_nothing(live, command, fragment):
+    before = _fingerprint(live)
+    reply = live.handle(command, "os1")
+    assert not reply.accepted
+    assert fragment in reply.reason
+    assert _fingerprint(live) == before
+
+
+def test_setpoint_moves_the_vessel_through_the_reference_model(live):
+    assert live.handle(m.SetSetpoint(north=10.0, east=-5.0, heading_deg=30.0)).accepted
+    speeds = []
+    for _ in range(200):
+        live.step(40)  # 2 s
+        speeds.append(np.hypot(*live.state.v_d[0, :2]))
+    assert np.allclose(live.state.eta[0, :2], [10.0, -5.0], atol=0.3)
+    assert live.state.eta[0, 2] == pytest.approx(math.radians(30.0), abs=math.radians(1))
+    # the reference model respects its speed limit (0.5 m/s per axis)
+    assert max(speeds) <= math.hypot(0.5, 0.5) + 1e-9
+
+
+def test_strategy_switch_copies_the_gains(live):
+    assert live.handle(m.SetStrategy(name="AFF+CS")).accepted
+    i = live.strategies.index("AFF+CS")
+    for f in ("kp", "kp3", "aff_gain", "ki"):
+        assert np.array_equal(getattr(live.params, f)[0], getattr(live._all, f)[i])
+    assert live.snapshot().strategy == "AFF+CS"
+
+
+def test_command_authority(live):
+    assert live.handle(m.TakeCommand(), "os1").accepted
+    r = live.handle(m.SetSetpoint(north=1.0, east=1.0, heading_deg=0.0), "os2")
+    assert not r.accepted and "'os1' is in command" in r.reason
+    assert live.handle(m.SetSetpoint(north=1.0, east=1.0, heading_deg=0.0), "os1").accepted
+    assert live.handle(m.TakeCommand(), "os2").accepted  # explicit take keeps setpoints
+    assert list(live.state.eta_r[0, :2]) == [1.0, 1.0]
+    assert live.snapshot().in_command == "os2"
+
+
+def test_envelope_with_other_schema_is_refused(live):
+    env = m.CommandEnvelope(schema_major=m.SCHEMA_MAJOR + 1, station_id="os1", seq=9,
+                            command=m.HoldPosition())
+    r = live.handle(m.encode(env))
+    assert not r.accepted and r.seq == 9 and "schema version" in r.reason
+
+
+def test_injected_impact_with_predictive_pulse(live):
+    assert live.handle(m.SetPredictive(enabled=True)).accepted
+    assert live.handle(m.InjectImpact(force=4e5, x=40, y=9, angle_deg=80, duration=30)).accepted
+    t_hit = live.params.ice_t[0]
+    assert live.params.pred_t0[0] == pytest.approx(t_hit - 2.5)
+    np.testing.assert_allclose(live.params.pred_tau[0], -2.25 * live.params.ice_tau[0])
+    live.step(int(2.0 / live.dt))
+    assert [a.source for a in live.alarms().alarms] == ["ice"]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=64) | st.builds(
+    lambda tag, v: msgspec.msgpack.encode({"schema_major": 1, "station_id": "x", "seq": 1,
+                                           "command": {"type": tag, **v}}),
+    st.sampled_from(["set_setpoint", "set_waves", "inject_impact", "set_simulation", "bogus"]),
+    st.dictionaries(st.sampled_from(["north", "east", "heading_deg", "hs", "w0", "force", "x",
+                                     "y", "angle_deg", "paused", "speed"]),
+                    st.one_of(st.floats(allow_nan=True), st.text(max_size=3), st.booleans(),
+                              st.integers(-2**62, 2**62))),
+))
+def test_fuzzed_payloads_never_raise(payload):
+    sim = _FUZZ_SIM
+    reply = sim.handle(payload)
+    assert isinstance(reply, m.Reply)
+    if not reply.accepted:
+        assert reply.reason
+
+
+_FUZZ_SIM = LiveSim(load_scenario(SCENARIOS / "station.toml"), scenario_dir=SCENARIOS)
