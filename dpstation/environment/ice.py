@@ -12,9 +12,11 @@ angle of impact (clockwise from the bow, like heading).
 times a gain plus an offset, active between an on and an off time. The thesis
 does not give the noise's bandwidth; we use white noise through a critically
 damped second-order low-pass ``w_b^2 / (s + w_b)^2`` scaled to unit variance,
-so ``gain`` is the load's standard deviation and the load is smooth (its jerk
-is finite, so it does not by itself trip the jerk trigger of Algorithm 6.2).
-Default ``w_b = 1.0 rad/s`` (see ``docs/models.md``).
+so ``gain`` is the load's standard deviation. Default ``w_b = 30 rad/s``, about
+pi / 0.1 s: Simulink's Band-Limited White Noise block at a 0.1 s sample time,
+which the thesis' model most likely used. The choice matters (slow noise with
+a yaw gain above the yaw capacity defeats any controller); the sensitivity is
+tabulated in ``docs/validation.md``.
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ class VaryingIce:
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     t_on: float = float("inf")
     t_off: float = float("inf")
-    bandwidth: float = 1.0
+    bandwidth: float = 30.0
 
 
 def discrete_ice_noise(bandwidth: float, dt: float):

@@ -157,32 +157,97 @@ class State(NamedTuple):
 
 
 # ------------------------------------------------------------------ random numbers
+#
+# Each row has its own SplitMix64 stream (seeded from numpy's SeedSequence in sim.loop),
+# so a row's noise never depends on which other rows share its batch. Normals come from
+# Marsaglia & Tsang's ziggurat (128 layers), two per 64-bit draw on the fast path.
+
+
+def _ziggurat_tables():
+    m1 = 2147483648.0
+    dn = 3.442619855899
+    tn = dn
+    vn = 9.91256303526217e-3
+    kn = np.zeros(128, dtype=np.int64)
+    wn = np.zeros(128)
+    fn = np.zeros(128)
+    q = vn / np.exp(-0.5 * dn * dn)
+    kn[0] = int((dn / q) * m1)
+    kn[1] = 0
+    wn[0] = q / m1
+    wn[127] = dn / m1
+    fn[0] = 1.0
+    fn[127] = np.exp(-0.5 * dn * dn)
+    for i in range(126, 0, -1):
+        dn = np.sqrt(-2.0 * np.log(vn / dn + np.exp(-0.5 * dn * dn)))
+        kn[i + 1] = int((dn / tn) * m1)
+        tn = dn
+        fn[i] = np.exp(-0.5 * dn * dn)
+        wn[i] = dn / m1
+    return kn, wn, fn
+
+
+_ZKN, _ZWN, _ZFN = _ziggurat_tables()
+_ZR = 3.442619855899
 
 
 @nb.njit(cache=True)
-def _splitmix64(state, i):
-    """Advance row ``i``'s SplitMix64 state and return a uint64."""
-    s = state[i] + np.uint64(0x9E3779B97F4A7C15)
-    state[i] = s
-    z = s
+def _splitmix64(state):
+    """SplitMix64: returns (new state, 64 random bits). Scalars, so the state stays in a
+    register inside the time loop."""
+    state = state + np.uint64(0x9E3779B97F4A7C15)
+    z = state
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
+    return state, z ^ (z >> np.uint64(31))
 
 
 @nb.njit(cache=True)
-def _uniform(state, i):
-    """Uniform in (0, 1) from the top 53 bits."""
-    return ((_splitmix64(state, i) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+def _uniform(state):
+    """(new state, uniform in (0, 1) from the top 53 bits)."""
+    state, z = _splitmix64(state)
+    return state, ((z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
 
 
 @nb.njit(cache=True)
-def normal_pair(state, i):
-    """Two independent standard normals (Box-Muller) from row ``i``'s stream."""
-    u1 = _uniform(state, i)
-    u2 = _uniform(state, i)
-    r = np.sqrt(-2.0 * np.log(u1))
-    return r * np.cos(2.0 * np.pi * u2), r * np.sin(2.0 * np.pi * u2)
+def _int32(u):
+    """The low 32 bits of ``u`` as a signed integer."""
+    v = np.int64(u & np.uint64(0xFFFFFFFF))
+    return v - 4294967296 if v >= 2147483648 else v
+
+
+@nb.njit(cache=True)
+def _zig_normal(state, hz):
+    """(new state, one standard normal) from the signed 32-bit integer ``hz`` (ziggurat)."""
+    kn, wn, fn = _ZKN, _ZWN, _ZFN
+    while True:
+        iz = hz & 127
+        if abs(hz) < kn[iz]:
+            return state, hz * wn[iz]
+        if iz == 0:  # the tail beyond r
+            while True:
+                state, u1 = _uniform(state)
+                state, u2 = _uniform(state)
+                x = -np.log(u1) / _ZR
+                y = -np.log(u2)
+                if y + y >= x * x:
+                    break
+            return state, (_ZR + x if hz > 0 else -_ZR - x)
+        x = hz * wn[iz]
+        state, u = _uniform(state)
+        if fn[iz] + u * (fn[iz - 1] - fn[iz]) < np.exp(-0.5 * x * x):
+            return state, x
+        state, bits = _splitmix64(state)
+        hz = _int32(bits)
+
+
+@nb.njit(cache=True)
+def normal_pair(state):
+    """(new state, n1, n2): two independent standard normals."""
+    state, u = _splitmix64(state)
+    state, a = _zig_normal(state, _int32(u))
+    state, b = _zig_normal(state, _int32(u >> np.uint64(32)))
+    return state, a, b
 
 
 # ------------------------------------------------------------------ small helpers
@@ -203,38 +268,52 @@ def wrap(a):
 
 
 @nb.njit(cache=True)
+def wrap_small(a):
+    """Wrap to [-pi, pi) for angles a few turns out at most (cheaper than ``wrap``)."""
+    while a >= np.pi:
+        a -= 2.0 * np.pi
+    while a < -np.pi:
+        a += 2.0 * np.pi
+    return a
+
+
+@nb.njit(cache=True)
 def _clip(x, lo, hi):
     return min(max(x, lo), hi)
 
 
 @nb.njit(cache=True)
-def _reference_step(p, s, i, dt):
-    """Advance the reference model of row ``i`` by one step (semi-implicit Euler)."""
-    if p.ref_order[i] == 1:
+def _reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d, dt):
+    """Advance one vessel's reference model by one step (semi-implicit Euler).
+
+    ``order`` 1: first-order low-pass of Section 7.1.1 with a speed limit; 3: the
+    third-order model d3 + (2 zeta + 1) w d2 + (2 zeta + 1) w^2 d1 + w^3 eta_d = w^3 r
+    (d_i the i-th derivative of eta_d) with speed and acceleration limits (Fossen 2021,
+    Sec. 12.1). Arrays, not the parameter tuple: numba passes tuples by value.
+    """
+    if order == 1:
         for j in range(3):
-            err = s.eta_r[i, j] - s.eta_d[i, j]
+            err = eta_r[j] - eta_d[j]
             if j == 2:
-                err = wrap(err)
-            vel = _clip(err / p.ref_t[i, j], -p.ref_vmax[i, j], p.ref_vmax[i, j])
-            s.a_d[i, j] = (vel - s.v_d[i, j]) / dt
-            s.v_d[i, j] = vel
-            s.eta_d[i, j] += vel * dt
+                err = wrap_small(err)
+            vel = _clip(err / t_c[j], -v_max[j], v_max[j])
+            a_d[j] = (vel - v_d[j]) / dt
+            v_d[j] = vel
+            eta_d[j] += vel * dt
     else:
-        # Third-order: eta_d''' + (2 zeta + 1) w eta_d'' + (2 zeta + 1) w^2 eta_d' + w^3 eta_d
-        # = w^3 r, with speed and acceleration limits (Fossen 2021, Sec. 12.1).
         for j in range(3):
-            w = p.ref_w[i, j]
-            k = 2.0 * p.ref_zeta[i, j] + 1.0
-            err = s.eta_r[i, j] - s.eta_d[i, j]
+            w = w_n[j]
+            k = 2.0 * zeta[j] + 1.0
+            err = eta_r[j] - eta_d[j]
             if j == 2:
-                err = wrap(err)
-            jerk = w * w * w * err - k * w * w * s.v_d[i, j] - k * w * s.a_d[i, j]
-            a_new = _clip(s.a_d[i, j] + jerk * dt, -p.ref_amax[i, j], p.ref_amax[i, j])
-            v_new = _clip(s.v_d[i, j] + a_new * dt, -p.ref_vmax[i, j], p.ref_vmax[i, j])
-            s.a_d[i, j] = a_new
-            s.v_d[i, j] = v_new
-            s.eta_d[i, j] += v_new * dt
-    s.eta_d[i, 2] = wrap(s.eta_d[i, 2])
+                err = wrap_small(err)
+            jerk = w * w * w * err - k * w * w * v_d[j] - k * w * a_d[j]
+            a_new = _clip(a_d[j] + jerk * dt, -a_max[j], a_max[j])
+            v_new = _clip(v_d[j] + a_new * dt, -v_max[j], v_max[j])
+            a_d[j] = a_new
+            v_d[j] = v_new
+            eta_d[j] += v_new * dt
+    eta_d[2] = wrap_small(eta_d[2])
 
 
 @nb.njit(cache=True)
@@ -245,6 +324,13 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every):
     k0 + r * log_every. Pass a (n, 0, NLOG) array to log nothing.
     """
     n = s.eta.shape[0]
+    for i in range(n):
+        _run_row(p, s, i, k0, nsteps, dt, log, log_every)
+
+
+@nb.njit(cache=True)
+def _run_row(p, s, i, k0, nsteps, dt, log, log_every):  # noqa: C901
+    """All steps of row ``i``; the row's views are taken once, outside the time loop."""
     nbuf = s.buf.shape[1]
     nlog = log.shape[1]
     e = np.zeros(3)
@@ -259,199 +345,226 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every):
     a_f = np.zeros(3)
     tau_p = np.zeros(3)
     tau_env = np.zeros(3)
-    for i in range(n):
-        for kk in range(nsteps):
-            if s.diverged[i] != 0:
-                break
-            k = k0 + kk
-            t = k * dt
-            # 1. environment load
-            for j in range(3):
-                wx = s.wave_x[i, j]
-                y = p.wave_c[i, j, 0] * wx[0] + p.wave_c[i, j, 1] * wx[1]
-                tau_env[j] = p.wave_gain[i, j] * y + p.sine_amp[i, j] * np.sin(p.sine_w[i] * t)
-                if p.ice_t[i] <= t < p.ice_t_end[i]:
-                    tau_env[j] += p.ice_tau[i, j]
-                tau_env[j] += p.ext_tau[i, j]
-                if p.icev_on[i] <= t < p.icev_off[i]:
-                    ix = s.icev_x[i, j]
-                    tau_env[j] += (
-                        p.icev_gain[i, j] * (p.icev_c[i, 0] * ix[0] + p.icev_c[i, 1] * ix[1])
-                        + p.icev_offset[i, j]
-                    )
-            # 2. acceleration (perfect IMU) and the AFF delay line
-            for j in range(3):
-                acc = s.tau[i, j] + tau_env[j]
-                for m in range(3):
-                    acc -= p.d[i, j, m] * s.nu[i, m]
-                x6[j] = acc
-            for j in range(3):
-                acc = 0.0
-                for m in range(3):
-                    acc += p.m_inv[i, j, m] * x6[m]
-                nudot[j] = acc
-            slot = k % nbuf
-            for j in range(3):
-                s.buf[i, slot, j] = nudot[j]
-                s.buf[i, slot, 3 + j] = s.nu[i, j]
-                s.buf[i, slot, 6 + j] = s.tau[i, j]
-            # 3. reference model
-            _reference_step(p, s, i, dt)
-            # 4. control: PID (4.6) with cubic terms
-            psi = s.eta[i, 2]
-            psi_d = s.eta_d[i, 2]
+    # row views (parameters)
+    phi, gam, m_inv, d, mm = p.phi[i], p.gam[i], p.m_inv[i], p.d[i], p.m[i]
+    tau_max, tau_min = p.tau_max[i], p.tau_min[i]
+    kp, kd, ki, kp3, kd3 = p.kp[i], p.kd[i], p.ki[i], p.kp3[i], p.kd3[i]
+    aff_gain, m_bar, d_bar, delay = p.aff_gain[i], p.m_bar[i], p.d_bar[i], p.delay[i]
+    afb_km, afb_c, aff_c, iso_c = p.afb_km[i], p.afb_c[i], p.aff_c[i], p.iso_c[i]
+    wave_phi, wave_chol, wave_c, wave_gain = (p.wave_phi[i], p.wave_chol[i], p.wave_c[i],
+                                              p.wave_gain[i])
+    ice_tau, ice_t, ice_t_end, ext_tau = p.ice_tau[i], p.ice_t[i], p.ice_t_end[i], p.ext_tau[i]
+    icev_gain, icev_offset = p.icev_gain[i], p.icev_offset[i]
+    icev_on, icev_off = p.icev_on[i], p.icev_off[i]
+    icev_phi, icev_chol, icev_c = p.icev_phi[i], p.icev_chol[i], p.icev_c[i]
+    sine_amp, sine_w = p.sine_amp[i], p.sine_w[i]
+    pred_tau, pred_t0, pred_t1 = p.pred_tau[i], p.pred_t0[i], p.pred_t1[i]
+    wf_enabled, wf_adaptive, wf_selective = p.wf_enabled[i], p.wf_adaptive[i], p.wf_selective[i]
+    wf_pre, wf_post, wf_w_fixed = p.wf_pre[i], p.wf_post[i], p.wf_w_fixed[i]
+    wf_zeta, wf_q, wf_t_init, wf_track_input = (p.wf_zeta[i], p.wf_q[i], p.wf_t_init[i],
+                                                p.wf_track_input[i])
+    trk_cfg, sel_cfg, div_limit = p.trk_cfg[i], p.sel_cfg[i], p.div_limit[i]
+    has_sine = sine_w != 0.0
+    ref_order, ref_t, ref_w, ref_zeta = p.ref_order[i], p.ref_t[i], p.ref_w[i], p.ref_zeta[i]
+    ref_vmax, ref_amax = p.ref_vmax[i], p.ref_amax[i]
+    # row views (state)
+    eta, nu, tau, z = s.eta[i], s.nu[i], s.tau[i], s.z[i]
+    eta_r, eta_d, v_d, a_d = s.eta_r[i], s.eta_d[i], s.v_d[i], s.a_d[i]
+    wave_x, icev_x, buf = s.wave_x[i], s.icev_x[i], s.buf[i]
+    afb_z, iso_z, aff_z, wf_s = s.afb_z[i], s.iso_z[i], s.aff_z[i], s.wf_s[i]
+    ise, iso, w_hat, omega_hat = s.ise[i], s.iso[i], s.w_hat[i], s.omega_hat[i]
+    trk, sel = s.trk[i], s.sel[i]
+    rs = s.rng[i]
+    last_psi_d = np.nan
+    cd = 1.0
+    sd = 0.0
+    for kk in range(nsteps):
+        if s.diverged[i] != 0:
+            break
+        k = k0 + kk
+        t = k * dt
+        # 1. environment load
+        ice_on = ice_t <= t < ice_t_end
+        icev_act = icev_on <= t < icev_off
+        for j in range(3):
+            wx = wave_x[j]
+            acc = wave_gain[j] * (wave_c[j, 0] * wx[0] + wave_c[j, 1] * wx[1]) + ext_tau[j]
+            if has_sine:
+                acc += sine_amp[j] * np.sin(sine_w * t)
+            if ice_on:
+                acc += ice_tau[j]
+            if icev_act:
+                ix = icev_x[j]
+                acc += icev_gain[j] * (icev_c[0] * ix[0] + icev_c[1] * ix[1]) + icev_offset[j]
+            tau_env[j] = acc
+        # 2. acceleration (perfect IMU) and the AFF delay line
+        for j in range(3):
+            x6[j] = tau[j] + tau_env[j] - (d[j, 0] * nu[0] + d[j, 1] * nu[1] + d[j, 2] * nu[2])
+        for j in range(3):
+            nudot[j] = m_inv[j, 0] * x6[0] + m_inv[j, 1] * x6[1] + m_inv[j, 2] * x6[2]
+        slot = buf[k % nbuf]
+        for j in range(3):
+            slot[j] = nudot[j]
+            slot[3 + j] = nu[j]
+            slot[6 + j] = tau[j]
+        # 3. reference model
+        _reference_step(ref_order, ref_t, ref_w, ref_zeta, ref_vmax, ref_amax, eta_r, eta_d,
+                        v_d, a_d, dt)
+        # 4. control: deviations (4.3)-(4.4)
+        psi = eta[2]
+        psi_d = eta_d[2]
+        if psi_d != last_psi_d:  # stationkeeping: the desired heading rarely moves
             cd = np.cos(psi_d)
             sd = np.sin(psi_d)
-            dn = s.eta[i, 0] - s.eta_d[i, 0]
-            de = s.eta[i, 1] - s.eta_d[i, 1]
-            e[0] = cd * dn + sd * de
-            e[1] = -sd * dn + cd * de
-            e[2] = wrap(psi - psi_d)
-            cp = np.cos(psi)
-            sp = np.sin(psi)
-            nu_t[0] = s.nu[i, 0] - (cp * s.v_d[i, 0] + sp * s.v_d[i, 1])
-            nu_t[1] = s.nu[i, 1] - (-sp * s.v_d[i, 0] + cp * s.v_d[i, 1])
-            nu_t[2] = s.nu[i, 2] - s.v_d[i, 2]
-            # disturbance estimate w_hat = M a + D nu - tau (4.2), the tracker's preferred input
+            last_psi_d = psi_d
+        cp = np.cos(psi)
+        sp = np.sin(psi)
+        dn = eta[0] - eta_d[0]
+        de = eta[1] - eta_d[1]
+        e[0] = cd * dn + sd * de
+        e[1] = -sd * dn + cd * de
+        psi_e = wrap_small(psi - psi_d)
+        e[2] = psi_e
+        nu_t[0] = nu[0] - (cp * v_d[0] + sp * v_d[1])
+        nu_t[1] = nu[1] - (-sp * v_d[0] + cp * v_d[1])
+        nu_t[2] = nu[2] - v_d[2]
+        # disturbance estimate w_hat = M a + D nu - tau (4.2), the tracker's preferred input
+        for j in range(3):
+            w_hat[j] = (mm[j, 0] * nudot[0] + mm[j, 1] * nudot[1] + mm[j, 2] * nudot[2]
+                        + d[j, 0] * nu[0] + d[j, 1] * nu[1] + d[j, 2] * nu[2] - tau[j])
+        # wave filter (Chapter 6): tracker (Alg. 6.1), switch (Alg. 6.2), notch (6.6)
+        on = 0.0
+        if wf_enabled != 0:
             for j in range(3):
-                acc = -s.tau[i, j]
-                for m in range(3):
-                    acc += p.m[i, j, m] * nudot[m] + p.d[i, j, m] * s.nu[i, m]
-                s.w_hat[i, j] = acc
-            # wave filter (Chapter 6): tracker (Alg. 6.1), switch (Alg. 6.2), notch (6.6)
-            on = 0.0
-            if p.wf_enabled[i] != 0:
-                for j in range(3):
-                    sel_in = p.wf_track_input[i, j]
-                    xin = (1.0 - sel_in) * s.eta[i, j] + sel_in * s.w_hat[i, j]
-                    if j == 2 and sel_in == 0.0:
-                        xin = e[2]  # heading deviation: no wrap jump
-                    s.omega_hat[i, j] = tracker_step(s.trk[i, j], p.trk_cfg[i], xin, t, dt)
-                sw = selective_step(s.sel[i], p.sel_cfg[i], nudot[:2], s.tau[i], t, dt)
-                if p.wf_selective[i] != 0:
-                    on = sw
-                    s.wf_reason[i] = selective_reason(s.sel[i])
-                else:
-                    on = 1.0 if t >= p.wf_t_init[i] else 0.0
-                    s.wf_reason[i] = 0 if on > 0.0 else 1
-                for j in range(3):
-                    w = (p.wf_adaptive[i] * s.omega_hat[i, j]
-                         + (1.0 - p.wf_adaptive[i]) * p.wf_w_fixed[i, j])
-                    ef = notch_tv_step(w, p.wf_zeta[i], p.wf_q[i], dt, s.wf_s[i, j], e[j])
-                    vf = notch_tv_step(w, p.wf_zeta[i], p.wf_q[i], dt, s.wf_s[i, 3 + j],
-                                       nu_t[j])
-                    g = on * p.wf_pre[i]
-                    e[j] = g * ef + (1.0 - g) * e[j]
-                    nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
+                sel_in = wf_track_input[j]
+                xin = (1.0 - sel_in) * eta[j] + sel_in * w_hat[j]
+                if j == 2 and sel_in == 0.0:
+                    xin = psi_e  # heading deviation: no wrap jump
+                omega_hat[j] = tracker_step(trk[j], trk_cfg, xin, t, dt)
+            sw = selective_step(sel, sel_cfg, nudot[:2], tau, t, dt)
+            if wf_selective != 0:
+                on = sw
+                s.wf_reason[i] = selective_reason(sel)
             else:
-                s.wf_reason[i] = 3
-            s.wf_on[i] = on
-            pid_force(e, nu_t, s.z[i], wrap(psi - psi_d), p.kp[i], p.kp3[i], p.kd[i], p.kd3[i],
-                      p.ki[i], tau_pid)
-            # AFF (4.2)/(7.1) from the delayed IMU sample
-            dslot = (k - p.delay[i]) % nbuf
+                on = 1.0 if t >= wf_t_init else 0.0
+                s.wf_reason[i] = 0 if on > 0.0 else 1
+            g = on * wf_pre
             for j in range(3):
-                acc = -s.buf[i, dslot, 6 + j]
-                for m in range(3):
-                    acc += p.m_bar[i, j, m] * s.buf[i, dslot, m]
-                    acc += p.d_bar[i, j, m] * s.buf[i, dslot, 3 + m]
-                tau_ff[j] = biquad_step(p.aff_c[i], s.aff_z[i, j], acc)
-            # acceleration feedback (Chapter 3), h_m(s) then K_m
+                w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
+                ef = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[j], e[j])
+                vf = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[3 + j], nu_t[j])
+                e[j] = g * ef + (1.0 - g) * e[j]
+                nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
+        else:
+            s.wf_reason[i] = 3
+        s.wf_on[i] = on
+        pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, tau_pid)
+        # AFF (4.2)/(7.1) from the delayed IMU sample
+        dslot = buf[(k - delay) % nbuf]
+        for j in range(3):
+            acc = -dslot[6 + j]
+            for m in range(3):
+                acc += m_bar[j, m] * dslot[m] + d_bar[j, m] * dslot[3 + m]
+            tau_ff[j] = biquad_step(aff_c, aff_z[j], acc)
+        # acceleration feedback (Chapter 3), h_m(s) then K_m
+        for j in range(3):
+            a_f[j] = biquad_step(afb_c, afb_z[j], nudot[j])
+        # predictive pulse (5.9)
+        on_p = 1.0 if (pred_t0 <= t < pred_t1) else 0.0
+        for j in range(3):
+            tau_p[j] = on_p * pred_tau[j]
+            tau_c[j] = (tau_pid[j] - aff_gain * tau_ff[j] + tau_p[j]
+                        - (afb_km[j, 0] * a_f[0] + afb_km[j, 1] * a_f[1]
+                           + afb_km[j, 2] * a_f[2]))
+        if wf_enabled != 0:
+            g = on * wf_post
             for j in range(3):
-                a_f[j] = biquad_step(p.afb_c[i], s.afb_z[i, j], nudot[j])
-            # predictive pulse (5.9)
-            on_p = 1.0 if (p.pred_t0[i] <= t < p.pred_t1[i]) else 0.0
-            for j in range(3):
-                tau_p[j] = on_p * p.pred_tau[i, j]
-                acc = tau_pid[j] - p.aff_gain[i] * tau_ff[j] + tau_p[j]
-                for m in range(3):
-                    acc -= p.afb_km[i, j, m] * a_f[m]
-                tau_c[j] = acc
-            if p.wf_enabled[i] != 0:
-                g = on * p.wf_post[i]
+                w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
+                yf = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[6 + j], tau_c[j])
+                tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
+        # 5. metrics (Section 7.1.7) on the state at t_k
+        en = dn
+        ee = de
+        ise[0] += en * en * dt
+        ise[1] += ee * ee * dt
+        ise[2] += psi_e * psi_e * dt
+        for j in range(3):
+            hp = biquad_step(iso_c, iso_z[j], tau[j])
+            iso[j] += hp * hp * dt
+        pos = np.sqrt(en * en + ee * ee)
+        if pos > s.max_pos[i]:
+            s.max_pos[i] = pos
+        # log before the state moves on
+        if nlog > 0 and kk % log_every == 0:
+            r = kk // log_every
+            if r < nlog:
+                row = log[i, r]
+                row[0] = t
                 for j in range(3):
-                    w = (p.wf_adaptive[i] * s.omega_hat[i, j]
-                         + (1.0 - p.wf_adaptive[i]) * p.wf_w_fixed[i, j])
-                    yf = notch_tv_step(w, p.wf_zeta[i], p.wf_q[i], dt, s.wf_s[i, 6 + j],
-                                       tau_c[j])
-                    tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
-            # 5. metrics (Section 7.1.7) on the state at t_k
-            en = s.eta[i, 0] - s.eta_d[i, 0]
-            ee = s.eta[i, 1] - s.eta_d[i, 1]
-            ep = wrap(s.eta[i, 2] - s.eta_d[i, 2])
-            s.ise[i, 0] += en * en * dt
-            s.ise[i, 1] += ee * ee * dt
-            s.ise[i, 2] += ep * ep * dt
-            for j in range(3):
-                hp = biquad_step(p.iso_c[i], s.iso_z[i, j], s.tau[i, j])
-                s.iso[i, j] += hp * hp * dt
-            pos = np.sqrt(en * en + ee * ee)
-            if pos > s.max_pos[i]:
-                s.max_pos[i] = pos
-            # log before the state moves on
-            if nlog > 0 and kk % log_every == 0:
-                r = kk // log_every
-                if r < nlog:
-                    row = log[i, r]
-                    row[0] = t
-                    for j in range(3):
-                        row[1 + j] = s.eta[i, j]
-                        row[4 + j] = s.nu[i, j]
-                        row[7 + j] = s.eta_d[i, j]
-                        row[10 + j] = tau_c[j]
-                        row[13 + j] = s.tau[i, j]
-                        row[16 + j] = tau_env[j]
-                        row[19 + j] = tau_ff[j]
-                        row[22 + j] = tau_p[j]
-                    row[25] = s.wf_on[i]
-                    row[26] = s.wf_reason[i]
-                    row[27] = s.omega_hat[i, 0]
-            for j in range(3):
-                s.tau_c[i, j] = tau_c[j]
-                s.tau_env[i, j] = tau_env[j]
-                s.tau_ff[i, j] = tau_ff[j]
-            # integrator (4.5), forward Euler at the control rate
-            for j in range(3):
-                s.z[i, j] += e[j] * dt
-            # 6. plant + actuator, exact over the step
-            for j in range(3):
-                x6[j] = s.nu[i, j]
-                x6[3 + j] = s.tau[i, j]
-                u6[j] = tau_c[j]
-                u6[3 + j] = tau_env[j]
-            for a in range(6):
-                acc = 0.0
-                for b in range(6):
-                    acc += p.phi[i, a, b] * x6[b] + p.gam[i, a, b] * u6[b]
-                xn[a] = acc
-            r0 = s.nu[i, 2]
-            psi_mid = psi + 0.25 * (r0 + xn[2]) * dt
-            cm = np.cos(psi_mid)
-            sm = np.sin(psi_mid)
-            ua = 0.5 * (s.nu[i, 0] + xn[0])
-            va = 0.5 * (s.nu[i, 1] + xn[1])
-            ra = 0.5 * (r0 + xn[2])
-            s.eta[i, 0] += (cm * ua - sm * va) * dt
-            s.eta[i, 1] += (sm * ua + cm * va) * dt
-            s.eta[i, 2] = wrap(s.eta[i, 2] + ra * dt)
-            for j in range(3):
-                s.nu[i, j] = xn[j]
-                s.tau[i, j] = _clip(xn[3 + j], p.tau_min[i, j], p.tau_max[i, j])
-            # 7. noise processes advance
-            for j in range(3):
-                n1, n2 = normal_pair(s.rng, i)
-                wx = s.wave_x[i, j]
-                w0 = p.wave_phi[i, j, 0, 0] * wx[0] + p.wave_phi[i, j, 0, 1] * wx[1]
-                w1 = p.wave_phi[i, j, 1, 0] * wx[0] + p.wave_phi[i, j, 1, 1] * wx[1]
-                wx[0] = w0 + p.wave_chol[i, j, 0, 0] * n1
-                wx[1] = w1 + p.wave_chol[i, j, 1, 0] * n1 + p.wave_chol[i, j, 1, 1] * n2
-            for j in range(3):
-                n1, n2 = normal_pair(s.rng, i)
-                ix = s.icev_x[i, j]
-                x0 = p.icev_phi[i, 0, 0] * ix[0] + p.icev_phi[i, 0, 1] * ix[1]
-                x1 = p.icev_phi[i, 1, 0] * ix[0] + p.icev_phi[i, 1, 1] * ix[1]
-                ix[0] = x0 + p.icev_chol[i, 0, 0] * n1
-                ix[1] = x1 + p.icev_chol[i, 1, 0] * n1 + p.icev_chol[i, 1, 1] * n2
-            # divergence guard: flag, keep the numbers, stop this row
-            if not (np.isfinite(s.eta[i, 0]) and np.isfinite(s.eta[i, 1])) or pos > p.div_limit[i]:
-                s.diverged[i] = 1
+                    row[1 + j] = eta[j]
+                    row[4 + j] = nu[j]
+                    row[7 + j] = eta_d[j]
+                    row[10 + j] = tau_c[j]
+                    row[13 + j] = tau[j]
+                    row[16 + j] = tau_env[j]
+                    row[19 + j] = tau_ff[j]
+                    row[22 + j] = tau_p[j]
+                row[25] = s.wf_on[i]
+                row[26] = s.wf_reason[i]
+                row[27] = omega_hat[0]
+        for j in range(3):
+            s.tau_c[i, j] = tau_c[j]
+            s.tau_env[i, j] = tau_env[j]
+            s.tau_ff[i, j] = tau_ff[j]
+        # integrator (4.5), forward Euler at the control rate
+        for j in range(3):
+            z[j] += e[j] * dt
+        # 6. plant + actuator, exact over the step
+        for j in range(3):
+            x6[j] = nu[j]
+            x6[3 + j] = tau[j]
+            u6[j] = tau_c[j]
+            u6[3 + j] = tau_env[j]
+        for a in range(3):
+            acc = 0.0
+            for b in range(6):
+                acc += phi[a, b] * x6[b] + gam[a, b] * u6[b]
+            xn[a] = acc
+        for a in range(3, 6):  # the lag (2.1) is diagonal and sees tau_c only
+            xn[a] = phi[a, a] * x6[a] + gam[a, a - 3] * u6[a - 3]
+        # trapezoid rule with the mid-step heading; cos/sin of the small half-step turn by
+        # series (|h| < 1e-2 rad here, so the truncation is below 1e-16)
+        ua = 0.5 * (nu[0] + xn[0])
+        va = 0.5 * (nu[1] + xn[1])
+        ra = 0.5 * (nu[2] + xn[2])
+        h = 0.5 * ra * dt
+        h2 = h * h
+        ch = 1.0 - h2 * (0.5 - h2 / 24.0)
+        sh = h * (1.0 - h2 * (1.0 / 6.0 - h2 / 120.0))
+        cm = cp * ch - sp * sh
+        sm = sp * ch + cp * sh
+        eta[0] += (cm * ua - sm * va) * dt
+        eta[1] += (sm * ua + cm * va) * dt
+        eta[2] = wrap_small(eta[2] + ra * dt)
+        for j in range(3):
+            nu[j] = xn[j]
+            tau[j] = _clip(xn[3 + j], tau_min[j], tau_max[j])
+        # 7. noise processes advance
+        for j in range(3):
+            rs, n1, n2 = normal_pair(rs)
+            wx = wave_x[j]
+            w0 = wave_phi[j, 0, 0] * wx[0] + wave_phi[j, 0, 1] * wx[1]
+            w1 = wave_phi[j, 1, 0] * wx[0] + wave_phi[j, 1, 1] * wx[1]
+            wx[0] = w0 + wave_chol[j, 0, 0] * n1
+            wx[1] = w1 + wave_chol[j, 1, 0] * n1 + wave_chol[j, 1, 1] * n2
+        for j in range(3):
+            rs, n1, n2 = normal_pair(rs)
+            ix = icev_x[j]
+            x0 = icev_phi[0, 0] * ix[0] + icev_phi[0, 1] * ix[1]
+            x1 = icev_phi[1, 0] * ix[0] + icev_phi[1, 1] * ix[1]
+            ix[0] = x0 + icev_chol[0, 0] * n1
+            ix[1] = x1 + icev_chol[1, 0] * n1 + icev_chol[1, 1] * n2
+        # divergence guard: flag, keep the numbers, stop this row
+        if not (np.isfinite(eta[0]) and np.isfinite(eta[1])) or pos > div_limit:
+            s.diverged[i] = 1
+    s.rng[i] = rs

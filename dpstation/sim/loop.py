@@ -71,7 +71,12 @@ def _plant_discretisation(m_key: tuple, d_key: tuple, t_key: tuple, dt: float):
 
 
 def _row_params(row: Row) -> dict[str, np.ndarray]:
-    s, st = row.scenario, row.strategy
+    return _params_of(row.scenario, row.strategy)
+
+
+@lru_cache(maxsize=256)
+def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
+    """Kernel parameters of one (scenario, strategy); rows differing only in seed share them."""
     dt = s.dt
     m, d = vessel_matrices(s)
     phi, gam = _plant_discretisation(tuple(m.ravel()), tuple(d.ravel()),

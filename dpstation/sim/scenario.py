@@ -79,7 +79,7 @@ class VaryingIceSpec:
     offset: Vec3 = _f((0.0, 0.0, 0.0), doc="mean of the load [N, N, N m]")
     t_on: float = _f(0.0, ge=0)
     t_off: float = _f(0.0, ge=0)
-    bandwidth: float = _f(1.0, gt=0, doc="noise corner frequency [rad/s]")
+    bandwidth: float = _f(30.0, gt=0, doc="noise corner frequency [rad/s] (~pi / 0.1 s)")
 
 
 @dataclass(frozen=True)
