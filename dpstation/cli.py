@@ -35,6 +35,22 @@ def _cmd_case_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.what == "filters":
+        from dpstation.reports.filters import write_filter_figures
+
+        files = write_filter_figures(out)
+    else:
+        from dpstation.reports.capability import write_capability
+
+        files = list(write_capability(out))
+    for f in files:
+        print(f"wrote {f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dpstation", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -52,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default="out/case-study", help="output directory")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_case_study)
+
+    rp = sub.add_parser("report", help="write figures: filter Bode plots (Figs. 6.1.1-6.1.3) "
+                        "or the thruster capability plot")
+    rp.add_argument("what", choices=("filters", "capability"))
+    rp.add_argument("--out", default="out/report", help="output directory")
+    rp.set_defaults(func=_cmd_report)
     return p
 
 

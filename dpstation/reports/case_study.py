@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dpstation.reports.figures import plot_deviations, plot_thrust
-from dpstation.reports.thesis_values import CASE_FIGURES, TABLE_7_1_1
+from dpstation.reports.figures import plot_deviations, plot_thrust, plot_wave_filter
+from dpstation.reports.thesis_values import CASE_FIGURES, CHAPTER6_TABLES, TABLE_7_1_1
 from dpstation.sim.loop import BatchResult, rows_for, simulate
 from dpstation.sim.metrics import StrategyMetrics, format_ratio_table, metrics_of, ratios
 from dpstation.sim.recorder import slug, write_log_csv
@@ -22,6 +22,12 @@ from dpstation.sim.scenario import Scenario, to_dict
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 SCENARIO_DIR = PACKAGE_ROOT / "scenarios"
+WAVE_FILTER_FILES = (
+    "ch6_waves_only.toml",
+    "ch6_moderate_ice.toml",
+    "ch6_moderate_ice_selective.toml",
+    "ch6_extreme_ice.toml",
+)
 CASE_FILES = (
     "case1_sideways.toml",
     "case2_headon.toml",
@@ -116,8 +122,47 @@ def comparison_table(out: ScenarioOutput) -> str:
     return "\n".join(lines)
 
 
-def case_study(out_dir: Path, *, progress: bool = True, scenario_dir: Path = SCENARIO_DIR
-               ) -> Path:
+def wave_filter_table(out: ScenarioOutput) -> str:
+    """Ratios with/without filter next to Tables 6.2.1 and 6.3.1-6.3.3 (thesis in parentheses)."""
+    ref = CHAPTER6_TABLES.get(out.scenario.name, {})
+    base = next(m for m in out.metrics if m.name == out.scenario.baseline)
+    lines = ["| filter | x ISE | y ISE | psi ISE | max pos err | tau_x ISO | tau_y ISO"
+             " | tau_N ISO |",
+             "|---|---|---|---|---|---|---|---|"]
+    for m in out.metrics:
+        if m.name == out.scenario.baseline:
+            continue
+        ours = [*(np.array(m.ise) / np.array(base.ise)), m.max_pos_error / base.max_pos_error,
+                *(np.array(m.iso) / np.array(base.iso))]
+        theirs = ref.get(m.name)
+        cells = [f"{v:.3g}" + (f" ({theirs[j]:.3g})" if theirs else "")
+                 for j, v in enumerate(ours)]
+        flag = " **diverged**" if m.diverged else ""
+        lines.append(f"| {m.name}{flag} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def wave_filter_study(out_dir: Path, *, progress: bool = True,
+                      scenario_dir: Path = SCENARIO_DIR) -> list[str]:
+    """Run the Chapter 6 scenarios; return the report section (and write its figures)."""
+    from dpstation.sim.scenario import load_scenario
+
+    parts = ["## Wave filter (Chapter 6)", "",
+             "Ratios of each filtered run to the unfiltered PID+AFF run (below 1 = less),",
+             "ours first, Tables 6.2.1 and 6.3.1-6.3.3 in parentheses.", ""]
+    for fname in WAVE_FILTER_FILES:
+        scn = load_scenario(scenario_dir / fname)
+        out = run_scenario(scn, out_dir, progress=progress)
+        logs = {m.name: out.result.log[i] for i, m in enumerate(out.metrics)}
+        fig = plot_wave_filter(logs, scn.baseline, out_dir / f"{scn.name}_wave_filter.png",
+                               scn.title)
+        parts += [f"### {scn.title}", "", scn.description, "", wave_filter_table(out), "",
+                  f"![wave filter]({fig.name})", ""]
+    return parts
+
+
+def case_study(out_dir: Path, *, progress: bool = True, scenario_dir: Path = SCENARIO_DIR,
+               wave_filter: bool = True) -> Path:
     """Run the five cases of Section 7.1 and write ``report.md`` with figures."""
     from dpstation.sim.scenario import load_scenario
 
@@ -142,6 +187,8 @@ def case_study(out_dir: Path, *, progress: bool = True, scenario_dir: Path = SCE
                   "", format_ratio_table(out.metrics, scn.baseline), "",
                   f"![deviations]({scn.name}_deviations.png)", "",
                   f"![thrust]({scn.name}_thrust.png)", ""]
+    if wave_filter:
+        parts += wave_filter_study(out_dir, progress=progress, scenario_dir=scenario_dir)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     report = out_dir / "report.md"
     report.write_text("\n".join(parts))

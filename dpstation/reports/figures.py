@@ -63,3 +63,36 @@ def plot_thrust(logs: dict[str, np.ndarray], path: str | Path, title: str) -> Pa
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_wave_filter(logs: dict[str, np.ndarray], baseline: str, path: str | Path,
+                     title: str) -> Path:
+    """Chapter 6 figures in one sheet: thrust with/without filter (6.2.4, 6.3.4), posture
+    difference to the unfiltered run (6.2.5, 6.3.5), tracked wave frequency (6.2.3), and
+    jerk with the switch state (6.3.3)."""
+    base = logs[baseline]
+    t = _col(base, "t")
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    axes[0].plot(t, _col(base, "tau_x") / 1e3, lw=0.8, color="k", label=f"{baseline} (no filter)")
+    for name, log in logs.items():
+        if name == baseline:
+            continue
+        axes[0].plot(t, _col(log, "tau_x") / 1e3, lw=0.8, label=name)
+        axes[1].plot(t, _col(log, "east") - _col(base, "east"), lw=0.8, label=f"{name}: y")
+        axes[2].plot(t, _col(log, "omega_hat"), lw=0.8, label=name)
+        axes[3].plot(t, _col(log, "jerk_x"), lw=0.6, label=f"{name}: surge jerk")
+        axes[3].plot(t, _col(log, "wf_on") * 0.8, lw=1.2, label=f"{name}: filter on (x0.8)")
+    axes[0].set_ylabel("tau_x [kN]")
+    axes[1].set_ylabel("y - y_unfiltered [m]")
+    axes[2].set_ylabel("omega_hat [rad/s]")
+    axes[3].set_ylabel("jerk [m/s^3]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

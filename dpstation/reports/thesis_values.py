@@ -40,3 +40,24 @@ CASE_FIGURES = {
     "case4": ("7.1.9", "7.1.10"),
     "case5": ("7.1.11", "7.1.12"),
 }
+
+#: Tables 6.2.1, 6.3.1-6.3.3: ratios with/without wave filtering, columns
+#: [x ISE, y ISE, psi ISE, max pos error, tau_x ISO, tau_y ISO, tau_N ISO].
+CHAPTER6_TABLES: dict[str, dict[str, tuple[float, ...]]] = {
+    "ch6_waves": {
+        "pre-controller": (1.67, 1.40, 1.74, 1.26, 0.33, 0.29, 0.99),
+        "post-controller": (1.71, 1.40, 1.59, 1.25, 0.28, 0.25, 0.73),
+    },
+    "ch6_moderate": {
+        "pre-controller": (1.40, 1.40, 1.67, 1.13, 1.55, 1.50, 2.67),
+        "post-controller": (1.67, 1.60, 1.73, 1.20, 1.44, 1.36, 1.86),
+    },
+    "ch6_moderate_selective": {
+        "pre-controller": (0.99, 1.10, 1.03, 1.03, 0.77, 0.80, 1.03),
+        "post-controller": (0.97, 1.10, 1.02, 1.03, 0.74, 0.79, 1.02),
+    },
+    "ch6_extreme": {
+        "pre-controller": (0.97, 1.07, 1.02, 0.99, 0.95, 0.85, 1.02),
+        "post-controller": (0.95, 1.07, 1.02, 0.98, 0.94, 0.84, 1.01),
+    },
+}

@@ -34,7 +34,7 @@ import numpy as np
 
 from dpstation.control.pid import pid_force
 from dpstation.signal.filters import notch_tv_step
-from dpstation.signal.selective import selective_reason, selective_step
+from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
 
 #: Columns of the per-sample log written by the kernel.
@@ -48,12 +48,12 @@ LOG_COLUMNS = (
     "tau_env_x", "tau_env_y", "tau_env_n",
     "tau_ff_x", "tau_ff_y", "tau_ff_n",
     "tau_p_x", "tau_p_y", "tau_p_n",
-    "wf_on", "wf_reason", "omega_hat",
+    "wf_on", "wf_reason", "omega_hat", "jerk_x", "jerk_y",
 )
 LOG_UNITS = (
     "s", "m", "m", "rad", "m/s", "m/s", "rad/s", "m", "m", "rad",
     "N", "N", "N m", "N", "N", "N m", "N", "N", "N m", "N", "N", "N m", "N", "N", "N m",
-    "1", "1", "rad/s",
+    "1", "1", "rad/s", "m/s^3", "m/s^3",
 )
 NLOG = len(LOG_COLUMNS)
 
@@ -147,7 +147,7 @@ class State(NamedTuple):
     tau_env: np.ndarray  # (n, 3) last environment load (for display)
     tau_ff: np.ndarray  # (n, 3) last AFF term (disturbance estimate)
     aff_z: np.ndarray  # (n, 3, 2) state of the tau_FF filter
-    wf_s: np.ndarray  # (n, 9, 2) notch states: e (3), nu~ (3), tau_c (3)
+    wf_s: np.ndarray  # (n, 15, 2) notch states: e, nu~, tau_c, AFF a, AFF nu (3 each)
     trk: np.ndarray  # (n, 3, TRACKER_STATE_LEN) one tracker per DOF
     sel: np.ndarray  # (n, SELECTIVE_STATE_LEN)
     wf_on: np.ndarray  # (n,) filter in the loop this step (0/1)
@@ -345,6 +345,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every):  # noqa: C901
     a_f = np.zeros(3)
     tau_p = np.zeros(3)
     tau_env = np.zeros(3)
+    a_in = np.zeros(3)
+    v_in = np.zeros(3)
     # row views (parameters)
     phi, gam, m_inv, d, mm = p.phi[i], p.gam[i], p.m_inv[i], p.d[i], p.m[i]
     tau_max, tau_min = p.tau_max[i], p.tau_min[i]
@@ -462,9 +464,23 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every):  # noqa: C901
         # AFF (4.2)/(7.1) from the delayed IMU sample
         dslot = buf[(k - delay) % nbuf]
         for j in range(3):
+            a_in[j] = dslot[j]
+            v_in[j] = dslot[3 + j]
+        if wf_enabled != 0:
+            # pre-controller placement filters every observer output the controller uses,
+            # the AFF's acceleration and velocity too; the thrust feedback stays unfiltered
+            # (Section 6.2.2: "the pre-controller placement only filters the outer loop")
+            g = on * wf_pre
+            for j in range(3):
+                w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
+                af = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[9 + j], a_in[j])
+                vf = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[12 + j], v_in[j])
+                a_in[j] = g * af + (1.0 - g) * a_in[j]
+                v_in[j] = g * vf + (1.0 - g) * v_in[j]
+        for j in range(3):
             acc = -dslot[6 + j]
             for m in range(3):
-                acc += m_bar[j, m] * dslot[m] + d_bar[j, m] * dslot[3 + m]
+                acc += m_bar[j, m] * a_in[m] + d_bar[j, m] * v_in[m]
             tau_ff[j] = biquad_step(aff_c, aff_z[j], acc)
         # acceleration feedback (Chapter 3), h_m(s) then K_m
         for j in range(3):
@@ -512,6 +528,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every):  # noqa: C901
                 row[25] = s.wf_on[i]
                 row[26] = s.wf_reason[i]
                 row[27] = omega_hat[0]
+                row[28] = sel[S_JERK]
+                row[29] = sel[S_JERK + 1]
         for j in range(3):
             s.tau_c[i, j] = tau_c[j]
             s.tau_env[i, j] = tau_env[j]

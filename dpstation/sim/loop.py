@@ -201,7 +201,7 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
         buf=np.zeros((n, nbuf, 9)), afb_z=np.zeros((n, 3, 2)), iso_z=np.zeros((n, 3, 2)),
         ise=z3(), iso=z3(), max_pos=np.zeros(n), diverged=np.zeros(n, dtype=np.int64),
         tau_c=z3(), tau_env=z3(), tau_ff=z3(),
-        aff_z=np.zeros((n, 3, 2)), wf_s=np.zeros((n, 9, 2)),
+        aff_z=np.zeros((n, 3, 2)), wf_s=np.zeros((n, 15, 2)),
         trk=np.stack([np.stack([tracker_init(params.trk_cfg[i])] * 3) for i in range(n)]),
         sel=np.stack([selective_init(params.sel_cfg[i]) for i in range(n)]),
         wf_on=np.zeros(n), wf_reason=np.zeros(n, dtype=np.int64), omega_hat=np.full((n, 3), np.nan),
