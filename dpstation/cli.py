@@ -51,6 +51,18 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_station(args: argparse.Namespace) -> int:
+    from dpstation.station.app import run_station
+
+    print(f"operator station on http://{args.host}:{args.port}  (Ctrl-C to stop)")
+    try:
+        return run_station(args.scenario, host=args.host, port=args.port, speed=args.speed,
+                           ice_field=args.ice_field)
+    except ValueError as exc:
+        print(f"dpstation: error: {exc}", file=sys.stderr)
+        return 2
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dpstation", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -74,7 +86,22 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("what", choices=("filters", "capability"))
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.set_defaults(func=_cmd_report)
+
+    st = sub.add_parser("station", help="simulate in real time and serve the operator station")
+    st.add_argument("--scenario", default=str(_default_station_scenario()),
+                    help="scenario TOML (default scenarios/station.toml)")
+    st.add_argument("--host", default="127.0.0.1", help="bind address (default loopback)")
+    st.add_argument("--port", type=int, default=8080)
+    st.add_argument("--speed", type=float, default=1.0, help="simulation speed-up (0.1-50)")
+    st.add_argument("--ice-field", action="store_true", help="start with a drifting ice field")
+    st.set_defaults(func=_cmd_station)
     return p
+
+
+def _default_station_scenario() -> Path:
+    from dpstation.reports.case_study import SCENARIO_DIR
+
+    return SCENARIO_DIR / "station.toml"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,7 +9,9 @@ permanent record of every raise and clear.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+
+from msgspec.structs import replace
 
 from dpstation.link.messages import Alarm
 

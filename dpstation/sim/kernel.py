@@ -32,7 +32,9 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from dpstation.control.allocation import allocate_nb, extended_to_demand_nb
 from dpstation.control.pid import pid_force
+from dpstation.model.thrusters import tau_from_feedback_nb, thruster_step_nb
 from dpstation.signal.filters import notch_tv_step
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
@@ -119,6 +121,10 @@ class Params(NamedTuple):
     trk_cfg: np.ndarray  # (n, TRACKER_CFG_LEN)
     sel_cfg: np.ndarray  # (n, SELECTIVE_CFG_LEN)
     iso_c: np.ndarray  # (n, 5) high-pass biquad for the ISO metric
+    act_alloc: np.ndarray  # (n,) 1 = per-thruster allocation and dynamics, 0 = (2.1)-(2.2)
+    thr_fail_t: np.ndarray  # (n, n_thr) time each thruster fails (inf: never)
+    phi_v: np.ndarray  # (n, 3, 3) exact transition of nu alone (allocation mode)
+    gam_v: np.ndarray  # (n, 3, 3) input matrix of tau + tau_env on nu (allocation mode)
     div_limit: np.ndarray  # (n,) position error [m] beyond which a run is flagged diverged
 
 
@@ -154,6 +160,14 @@ class State(NamedTuple):
     wf_reason: np.ndarray  # (n,) int: 0 on, 1 initialising, 2 disturbance, 3 disabled
     omega_hat: np.ndarray  # (n, 3) tracked wave frequency [rad/s]
     w_hat: np.ndarray  # (n, 3) disturbance estimate M a + D nu - tau (4.2), undelayed
+    f_ext: np.ndarray  # (n, m) allocated extended thrust (allocation mode)
+    thr_force: np.ndarray  # (n, n_thr) thruster thrust feedback [N]
+    thr_angle: np.ndarray  # (n, n_thr) azimuth / rudder angle feedback [rad]
+    thr_sign: np.ndarray  # (n, n_thr) last thrust direction (reversal logic)
+    thr_dwell: np.ndarray  # (n, n_thr) time held at zero during a reversal [s]
+    thr_dforce: np.ndarray  # (n, n_thr) thrust demand [N]
+    thr_dangle: np.ndarray  # (n, n_thr) angle demand [rad]
+    thr_mask: np.ndarray  # (n, n_thr) 1 healthy, 0 failed
 
 
 # ------------------------------------------------------------------ random numbers
@@ -317,19 +331,21 @@ def _reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d,
 
 
 @nb.njit(cache=True)
-def run_steps(p, s, k0, nsteps, dt, log, log_every):
+def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
     """Advance every row of ``s`` by ``nsteps`` steps of ``dt`` starting at step ``k0``.
 
     ``log`` is (n, nlog, NLOG); row ``r`` of the log receives the sample at step
-    k0 + r * log_every. Pass a (n, 0, NLOG) array to log nothing.
+    k0 + r * log_every. Pass a (n, 0, NLOG) array to log nothing. ``ap`` and ``tp``
+    are the allocation and thruster parameters shared by the batch (used by rows
+    with ``act_alloc = 1``).
     """
     n = s.eta.shape[0]
     for i in range(n):
-        _run_row(p, s, i, k0, nsteps, dt, log, log_every)
+        _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp)
 
 
 @nb.njit(cache=True)
-def _run_row(p, s, i, k0, nsteps, dt, log, log_every):  # noqa: C901
+def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     """All steps of row ``i``; the row's views are taken once, outside the time loop."""
     nbuf = s.buf.shape[1]
     nlog = log.shape[1]
@@ -347,6 +363,18 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every):  # noqa: C901
     tau_env = np.zeros(3)
     a_in = np.zeros(3)
     v_in = np.zeros(3)
+    nthr = s.thr_force.shape[1]
+    f_new = np.zeros(s.f_ext.shape[1])
+    force_new = np.zeros(nthr)
+    angle_new = np.zeros(nthr)
+    sign_new = np.zeros(nthr)
+    dwell_new = np.zeros(nthr)
+    tau_thr = np.zeros(3)
+    act_alloc, thr_fail_t = p.act_alloc[i], p.thr_fail_t[i]
+    phi_v, gam_v = p.phi_v[i], p.gam_v[i]
+    f_ext, thr_force, thr_angle = s.f_ext[i], s.thr_force[i], s.thr_angle[i]
+    thr_sign, thr_dwell, thr_mask = s.thr_sign[i], s.thr_dwell[i], s.thr_mask[i]
+    thr_dforce, thr_dangle = s.thr_dforce[i], s.thr_dangle[i]
     # row views (parameters)
     phi, gam, m_inv, d, mm = p.phi[i], p.gam[i], p.m_inv[i], p.d[i], p.m[i]
     tau_max, tau_min = p.tau_max[i], p.tau_min[i]
@@ -538,18 +566,40 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every):  # noqa: C901
         for j in range(3):
             z[j] += e[j] * dt
         # 6. plant + actuator, exact over the step
-        for j in range(3):
-            x6[j] = nu[j]
-            x6[3 + j] = tau[j]
-            u6[j] = tau_c[j]
-            u6[3 + j] = tau_env[j]
-        for a in range(3):
-            acc = 0.0
-            for b in range(6):
-                acc += phi[a, b] * x6[b] + gam[a, b] * u6[b]
-            xn[a] = acc
-        for a in range(3, 6):  # the lag (2.1) is diagonal and sees tau_c only
-            xn[a] = phi[a, a] * x6[a] + gam[a, a - 3] * u6[a - 3]
+        if act_alloc == 0:
+            for j in range(3):
+                x6[j] = nu[j]
+                x6[3 + j] = tau[j]
+                u6[j] = tau_c[j]
+                u6[3 + j] = tau_env[j]
+            for a in range(3):
+                acc = 0.0
+                for b in range(6):
+                    acc += phi[a, b] * x6[b] + gam[a, b] * u6[b]
+                xn[a] = acc
+            for a in range(3, 6):  # the lag (2.1) is diagonal and sees tau_c only
+                xn[a] = phi[a, a] * x6[a] + gam[a, a - 3] * u6[a - 3]
+        else:
+            # allocation (QP) -> thruster demands -> thruster dynamics -> generalized force;
+            # the applied thrust is held over the step (it is the thrusters' feedback)
+            for q in range(nthr):
+                thr_mask[q] = 0.0 if t >= thr_fail_t[q] else 1.0
+            allocate_nb(tau_c, f_ext, thr_angle, thr_mask, dt, ap, f_new)
+            f_ext[:] = f_new
+            extended_to_demand_nb(f_ext, thr_angle, thr_mask, dt, ap, thr_dforce, thr_dangle)
+            thruster_step_nb(thr_force, thr_angle, thr_sign, thr_dwell, thr_dforce, thr_dangle,
+                             thr_mask, tp, dt, force_new, angle_new, sign_new, dwell_new)
+            thr_force[:] = force_new
+            thr_angle[:] = angle_new
+            thr_sign[:] = sign_new
+            thr_dwell[:] = dwell_new
+            tau_from_feedback_nb(thr_force, thr_angle, tp, tau_thr)
+            for a in range(3):
+                acc = 0.0
+                for b in range(3):
+                    acc += phi_v[a, b] * nu[b] + gam_v[a, b] * (tau[b] + tau_env[b])
+                xn[a] = acc
+                xn[3 + a] = tau_thr[a]
         # trapezoid rule with the mid-step heading; cos/sin of the small half-step turn by
         # series (|h| < 1e-2 rad here, so the truncation is below 1e-16)
         ua = 0.5 * (nu[0] + xn[0])

@@ -19,7 +19,7 @@ from dpstation.environment.waves import discrete_wave_model, wave_spectrum_param
 from dpstation.link import messages as msg
 from dpstation.sim import kernel
 from dpstation.sim.alarms import AlarmBook
-from dpstation.sim.loop import build_params, copy_state, initial_state, rows_for
+from dpstation.sim.loop import build_params, copy_state, initial_state, rows_for, thruster_model
 from dpstation.sim.scenario import DEG, Scenario, ScenarioError, load_scenario
 
 #: Kernel parameters that make up a controller strategy (switched together).
@@ -100,6 +100,8 @@ class LiveSim:
         self.ice_field = None
         self._ice_cfg = None
         self._empty_log = np.zeros((1, 0, kernel.NLOG))
+        tp, ap = thruster_model()
+        self._tp_ap = (ap, tp)
 
     @property
     def dt(self) -> float:
@@ -121,14 +123,14 @@ class LiveSim:
             return
         if self.ice_field is None:
             kernel.run_steps(self.params, self.state, self.k, nsteps, self.dt,
-                             self._empty_log, 1)
+                             self._empty_log, 1, *self._tp_ap)
             self.k += nsteps
         else:
             for _ in range(nsteps):
                 self.params.ext_tau[0] = self.ice_field.step(self.state.eta[0],
                                                               self.state.nu[0], self.dt)
                 kernel.run_steps(self.params, self.state, self.k, 1, self.dt,
-                                 self._empty_log, 1)
+                                 self._empty_log, 1, *self._tp_ap)
                 self.k += 1
         self._update_alarms()
 

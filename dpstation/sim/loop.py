@@ -15,14 +15,16 @@ import numpy as np
 from scipy.linalg import expm
 
 from dpstation.control.aff import AFBConfig, AFFConfig, tf_to_biquad
+from dpstation.control.allocation import make_alloc_params
 from dpstation.control.pid import chapter7_gains
 from dpstation.environment.ice import discrete_ice_noise, impact_force
 from dpstation.environment.waves import discrete_wave_model, wave_spectrum_params
+from dpstation.model.thrusters import supply_vessel
 from dpstation.model.vessel import D_THESIS, M_THESIS
 from dpstation.signal.selective import make_selective_cfg, selective_init
 from dpstation.signal.tracker import make_tracker_cfg, tracker_init
 from dpstation.sim import kernel
-from dpstation.sim.scenario import DEG, Scenario, StrategySpec
+from dpstation.sim.scenario import DEG, THRUSTER_NAMES, Scenario, StrategySpec
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,26 @@ def _plant_discretisation(m_key: tuple, d_key: tuple, t_key: tuple, dt: float):
     big[:6, 6:] = b
     e = expm(big * dt)
     return e[:6, :6], e[:6, 6:]
+
+
+@lru_cache(maxsize=1)
+def thruster_model():
+    """(ThrusterArrays, AllocParams) of the five-thruster supply vessel (Tables B.0.1-B.0.2)."""
+    ts = supply_vessel()
+    return ts.arrays, make_alloc_params(ts)
+
+
+@lru_cache(maxsize=64)
+def _vessel_discretisation(m_key: tuple, d_key: tuple, dt: float):
+    """Exact ZOH discretisation of M nu_dot + D nu = u (allocation mode: u = tau + tau_env)."""
+    m = np.array(m_key).reshape(3, 3)
+    d = np.array(d_key).reshape(3, 3)
+    m_inv = np.linalg.inv(m)
+    big = np.zeros((6, 6))
+    big[:3, :3] = -m_inv @ d
+    big[:3, 3:] = m_inv
+    e = expm(big * dt)
+    return e[:3, :3], e[:3, 3:]
 
 
 def _row_params(row: Row) -> dict[str, np.ndarray]:
@@ -132,6 +154,11 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
     else:
         aff_c = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
     track_in = 1.0 if wf.track_input == "disturbance" else 0.0
+    phi_v, gam_v = _vessel_discretisation(tuple(m.ravel()), tuple(d.ravel()), dt)
+    fail_t = np.full(len(THRUSTER_NAMES), np.inf)
+    for fl in s.actuator.failures:
+        k = THRUSTER_NAMES.index(fl.thruster)
+        fail_t[k] = min(fail_t[k], fl.time)
     return dict(
         phi=phi, gam=gam, m_inv=np.linalg.inv(m), d=d,
         tau_max=np.array(s.actuator.tau_max), tau_min=np.array(s.actuator.tau_min),
@@ -165,6 +192,8 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
         trk_cfg=trk_cfg, sel_cfg=sel_cfg,
         iso_c=tf_to_biquad([1.0, 0.0], [1.0, s.metrics.iso_highpass], dt),
         div_limit=np.array(s.metrics.divergence_limit),
+        act_alloc=np.array(1.0 if s.actuator.model == "thrusters" else 0.0),
+        thr_fail_t=fail_t, phi_v=phi_v, gam_v=gam_v,
     )
 
 
@@ -194,6 +223,7 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
     eta_r = np.array([[*r.scenario.reference.setpoint, r.scenario.reference.heading_deg * DEG]
                       for r in rows])
     z3 = lambda: np.zeros((n, 3))  # noqa: E731
+    nthr = len(THRUSTER_NAMES)
     return kernel.State(
         eta=z3(), nu=z3(), tau=z3(), z=z3(), eta_r=eta_r, eta_d=z3(), v_d=z3(), a_d=z3(),
         wave_x=np.zeros((n, 3, 2)), icev_x=np.zeros((n, 3, 2)),
@@ -206,6 +236,10 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
         sel=np.stack([selective_init(params.sel_cfg[i]) for i in range(n)]),
         wf_on=np.zeros(n), wf_reason=np.zeros(n, dtype=np.int64), omega_hat=np.full((n, 3), np.nan),
         w_hat=z3(),
+        f_ext=np.zeros((n, 8)), thr_force=np.zeros((n, nthr)), thr_angle=np.zeros((n, nthr)),
+        thr_sign=np.ones((n, nthr)), thr_dwell=np.zeros((n, nthr)),
+        thr_dforce=np.zeros((n, nthr)), thr_dangle=np.zeros((n, nthr)),
+        thr_mask=np.ones((n, nthr)),
     )
 
 
@@ -257,16 +291,17 @@ def simulate(
     n = len(rows)
     out_log = np.zeros((n, (nsteps + every - 1) // every, kernel.NLOG)) if log else None
     empty = np.zeros((n, 0, kernel.NLOG))
+    tp, ap = thruster_model()
     k = 0
     while k < nsteps:
         m = min(chunk, nsteps - k)
         if out_log is not None:
             r0 = k // every
             buf = np.zeros((n, (m + every - 1) // every, kernel.NLOG))
-            kernel.run_steps(params, state, k, m, dt, buf, every)
+            kernel.run_steps(params, state, k, m, dt, buf, every, ap, tp)
             out_log[:, r0:r0 + buf.shape[1]] = buf
         else:
-            kernel.run_steps(params, state, k, m, dt, empty, every)
+            kernel.run_steps(params, state, k, m, dt, empty, every, ap, tp)
         k += m
         if progress is not None:
             progress(m)

@@ -47,8 +47,22 @@ class VesselSpec:
     D: tuple[Vec3, ...] = _f(())
 
 
+THRUSTER_NAMES = ("bow_tunnel", "bow_azimuth", "aft_tunnel", "port_main", "stbd_main")
+
+
+@dataclass(frozen=True)
+class FailureSpec:
+    """A thruster failure event: ``thruster`` stops at ``time`` (allocation redistributes)."""
+
+    thruster: str = _f(None, choices=THRUSTER_NAMES)
+    time: float = _f(0.0, ge=0, doc="[s]")
+
+
 @dataclass(frozen=True)
 class ActuatorSpec:
+    model: str = _f("generalized", choices=("generalized", "thrusters"),
+                    doc="(2.1)-(2.2) per DOF, or per-thruster dynamics with QP allocation")
+    failures: tuple[FailureSpec, ...] = _f(())
     time_constants: Vec3 = _f((10.0, 10.0, 10.0), gt=0, doc="T of Eq. (2.1) [s]")
     tau_max: Vec3 = _f((8.6397e5, 7.3256e5, 2.6129e7), gt=0, doc="Table B.0.3 [N, N, N m]")
     tau_min: Vec3 = _f((-5.7173e5, -7.3256e5, -2.6129e7), le=0, doc="Table B.0.3")

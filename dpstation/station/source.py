@@ -218,17 +218,21 @@ class LocalSource:
             self._tick()
 
     def _run(self) -> None:
-        t0 = time.perf_counter()
+        t0 = last = time.perf_counter()
         deadline = t0
         try:
             while not self._stop.is_set():
-                self._tick()
+                now = time.perf_counter()
+                # Advance by the wall time that really passed (not the nominal tick), so a
+                # late tick does not lose simulated time; clamp it so a stall (debugger,
+                # suspended laptop) does not turn into a burst of steps.
+                self._tick(min(now - last, 5 * self.tick))
+                last = now
                 deadline += self.tick
                 now = time.perf_counter()
                 self.stats.wall_seconds = now - t0
                 if now - deadline > self.tick:
-                    # Fell behind by more than a tick: count it and re-anchor, rather
-                    # than bursting to catch up (the sim then runs slower than asked).
+                    # Fell behind by more than a tick: count it and re-anchor the schedule.
                     self.stats.overruns += 1
                     deadline = now
                 else:
@@ -236,13 +240,13 @@ class LocalSource:
         except BaseException as exc:  # noqa: BLE001 - recorded; connected() turns False
             self._error = exc
 
-    def _tick(self) -> None:
+    def _tick(self, dt_wall: float | None = None) -> None:
         st = self.stats
         st.ticks += 1
         state = ice = alarms = None
         with self._lock:
             t = time.perf_counter()
-            self._sim.step_wall(self.tick)
+            self._sim.step_wall(self.tick if dt_wall is None else dt_wall)
             st.step_seconds += time.perf_counter() - t
             if st.ticks % self.publish_every == 0:
                 state = self._sim.snapshot()

@@ -37,7 +37,10 @@ def test_open_loop_plant_matches_ode_solution():
     s = initial_state(rows, p)
     n = 2000
     log = np.zeros((1, n, kernel.NLOG))
-    kernel.run_steps(p, s, 0, n, 0.05, log, 1)
+    from dpstation.sim.loop import thruster_model
+
+    tp, ap = thruster_model()
+    kernel.run_steps(p, s, 0, n, 0.05, log, 1, ap, tp)
 
     m_inv = np.linalg.inv(M_THESIS)
 

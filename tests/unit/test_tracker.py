@@ -154,3 +154,32 @@ def test_reset_follows_a_sea_state_change():
     reset = tr.tracker_run(tr.make_tracker_cfg(reset_period=300.0), x, DT)
     assert abs(no_reset[-1] - 1.0) > 0.05
     assert abs(reset[-1] - 1.0) < 0.01
+
+
+# ---- force (disturbance-estimate) input: building blocks --------------------------------
+# The requirement grid is NOT yet met with source="force" (docs/wave_filter.md, "Force
+# input"); these tests pin the maths the estimator rests on.
+
+
+@pytest.mark.parametrize("w0", [0.4, 0.8, 1.2])
+def test_energy_ratio_is_w0_without_prefilter(w0):
+    """Rice for Eq. (2.1): E[u^2] / E[(u/s)^2] = w0^2 exactly (P = 1)."""
+    r = tr.energy_ratio_frequency(w0, w_hp=1e-6, w_noise=1e6)
+    np.testing.assert_allclose(r, w0, rtol=2e-3)
+
+
+def test_bias_table_inverts():
+    cfg = tr.make_tracker_cfg(source="force")
+    for w0 in (0.35, 0.6, 1.1):
+        r = tr.energy_ratio_frequency(w0, cfg[tr.C_W_HP], cfg[tr.C_W_NOISE])[0]
+        np.testing.assert_allclose(tr.invert_ratio(cfg, r), w0, rtol=2e-3)
+
+
+@pytest.mark.parametrize("w0", [0.4, 0.8, 1.2])
+def test_force_input_is_unbiased_on_a_long_record(w0):
+    """4000 s of Eq. (2.1) force, detector off: the bias-corrected ratio is within 3 %."""
+    rng = np.random.default_rng(_seed(w0, 4.0))
+    t = np.arange(int(4000.0 / DT)) * DT
+    u = wave_force(4.0, w0, t.size, rng)
+    om = tr.tracker_run(tr.make_tracker_cfg(source="force", det_ratio=1e9), u, DT)
+    assert abs(om[-1] / w0 - 1.0) < 0.03

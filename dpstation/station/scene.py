@@ -1,0 +1,439 @@
+"""The 3-D scene of the operator station (viser), in NED shown upright.
+
+Every node is created once in :meth:`Scene.__init__`; :meth:`Scene.update` and
+:meth:`Scene.update_ice` only assign poses and props (anchors.md, "viser":
+re-creating nodes stutters). Ice floes are one batched mesh whose instances are
+moved, so hundreds of floes cost one node.
+
+Frames: the scene root is NED (x north, y east, z down) and
+``scene.set_up_direction("-z")`` renders it upright. The vessel node ``/vessel``
+is placed at ``(north, east, 0)`` turned by psi about z; its children are drawn
+in BODY (x forward, y starboard, z down).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import trimesh
+import viser
+
+from dpstation.link.messages import IceScene, VesselState
+from dpstation.model.hull import HullGeometry, mesh
+
+# Colours (RGB 0-255).
+GREEN = (40, 190, 70)
+YELLOW = (240, 200, 20)
+RED = (225, 40, 40)
+SEA = (30, 80, 140)
+HULL = (200, 90, 40)
+DEMAND = (60, 140, 255)
+FEEDBACK = (30, 200, 120)
+ENV = (255, 140, 0)
+PREDICTIVE = (220, 40, 220)
+ICE = (235, 240, 250)
+RADAR = (120, 255, 120)
+TRACK = (255, 230, 80)
+
+#: Length of the trail of past positions, in samples (one per published state).
+TRAIL_SAMPLES = 600
+#: Radar beam length drawn [m].
+RADAR_RANGE = 600.0
+#: Number of labels kept for floe tracks and predicted impacts (re-used, never re-created).
+TRACK_LABELS = 24
+IMPACT_LABELS = 6
+#: Seconds of track velocity drawn as a vector.
+TRACK_VECTOR_SECONDS = 30.0
+#: Template floe: a regular octagon of unit area, 1 m thick (scaled per instance).
+_FLOE_SIDES = 8
+
+
+def yaw_wxyz(psi: float | np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a turn by ``psi`` about NED z (clockwise seen from above)."""
+    psi = np.asarray(psi, dtype=float)
+    out = np.zeros(psi.shape + (4,))
+    out[..., 0] = np.cos(psi / 2)
+    out[..., 3] = np.sin(psi / 2)
+    return out
+
+
+def circle_segments(radius: float, n: int = 96) -> np.ndarray:
+    """(n, 2, 3) line segments of a horizontal circle about the origin (z = -0.2 m)."""
+    a = np.linspace(0.0, 2 * math.pi, n + 1)
+    p = np.stack([radius * np.cos(a), radius * np.sin(a), np.full_like(a, -0.2)], axis=-1)
+    return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def state_colour(deviation: float, warning_radius: float, alarm_radius: float) -> tuple:
+    """Green inside the warning circle, yellow up to the alarm circle, red outside."""
+    if not math.isfinite(deviation):
+        return RED
+    if deviation >= alarm_radius:
+        return RED
+    if deviation >= warning_radius:
+        return YELLOW
+    return GREEN
+
+
+def _floe_template() -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of a unit-area octagonal prism, top at z = -0.5, bottom +0.5."""
+    k = _FLOE_SIDES
+    a = np.arange(k) * 2 * math.pi / k
+    r = math.sqrt(2.0 / (k * math.sin(2 * math.pi / k)))  # circumradius for unit area
+    ring = np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+    top = np.column_stack([ring, np.full(k, -0.5)])
+    bot = np.column_stack([ring, np.full(k, 0.5)])
+    v = np.vstack([top, bot, [[0, 0, -0.5], [0, 0, 0.5]]])
+    faces = []
+    for i in range(k):
+        j = (i + 1) % k
+        faces += [[2 * k, j, i], [2 * k + 1, k + i, k + j], [i, j, k + j], [i, k + j, k + i]]
+    return v.astype(np.float32), np.asarray(faces, dtype=np.uint32)
+
+
+def floe_scales(floes: list) -> np.ndarray:
+    """(n, 3) per-instance scales: area-equivalent size in the plane, 1 m thick."""
+    out = np.ones((len(floes), 3), dtype=np.float32)
+    for i, f in enumerate(floes):
+        v = np.asarray(f.vertices, dtype=float).reshape(-1, 2)
+        x, y = v[:, 0], v[:, 1]
+        area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+        s = math.sqrt(area) if area > 0 else 1.0
+        out[i, :2] = s
+    return out
+
+
+class Scene:
+    """The station's 3-D scene on one viser server (shared by every browser).
+
+    Parameters
+    ----------
+    server : the viser server.
+    hull : hull geometry, the same one the ice and radar maths use.
+    """
+
+    def __init__(self, server: viser.ViserServer, hull: HullGeometry | None = None) -> None:
+        self.server = server
+        self.hull = hull or HullGeometry()
+        sc = server.scene
+        sc.set_up_direction("-z")
+        # New browsers start astern of the vessel looking at it (NED up is -z).
+        cam = server.initial_camera
+        cam.up = (0.0, 0.0, -1.0)
+        cam.position = (-160.0, 0.0, -90.0)
+        cam.look_at = (0.0, 0.0, 0.0)
+        cam.near, cam.far = 0.5, 2.0e4
+        h = self.hull
+        hull_mesh: trimesh.Trimesh = mesh(h)
+        # Thrust arrows: 1 m per this many newtons, so tau_max spans about one hull length.
+        self.force_scale = 1.0 / 2.0e4
+        self.moment_scale = self.force_scale / (h.length / 2)
+
+        # Sea surface and metre grid (10 m cells, 100 m sections), both in the NED plane.
+        self.sea = sc.add_mesh_simple(
+            "/sea", np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float) * 3000.0,
+            np.array([[0, 1, 2], [0, 2, 3]]), color=SEA, opacity=0.9, side="double",
+            cast_shadow=False, receive_shadow=False,
+        )
+        self.grid = sc.add_grid(
+            "/grid", width=2000.0, height=2000.0, plane="xy", cell_size=10.0,
+            section_size=100.0, cell_color=(70, 110, 160), section_color=(170, 200, 230),
+            fade_distance=3000.0, position=(0.0, 0.0, -0.05),
+        )
+        # Metre scale: labels every 100 m along north and east, and the compass.
+        for d in (-300, -200, -100, 100, 200, 300):
+            sc.add_label(f"/scale/n{d}", f"{d} m N", position=(d, 0.0, -0.5),
+                         font_screen_scale=0.7)
+            sc.add_label(f"/scale/e{d}", f"{d} m E", position=(0.0, d, -0.5),
+                         font_screen_scale=0.7)
+        sc.add_label("/scale/north", "N", position=(400.0, 0.0, -1.0), font_screen_scale=1.5)
+
+        # Vessel and its BODY-frame children.
+        self.vessel = sc.add_frame("/vessel", show_axes=False)
+        sc.add_mesh_simple("/vessel/hull", hull_mesh.vertices, hull_mesh.faces, color=HULL,
+                           flat_shading=True)
+        self.vessel_label = sc.add_label("/vessel/label", "dp1", position=(0.0, 0.0, -12.0),
+                                         anchor="bottom-center")
+        z_arrow = -h.draught * 0.0 - 3.0  # just above the deck-level freeboard
+        self._z_arrow = z_arrow
+        empty = np.zeros((1, 2, 3))
+        self.arrow_demand = sc.add_arrows("/vessel/tau_c", empty, DEMAND, shaft_radius=0.6,
+                                          head_radius=1.6, head_length=3.0)
+        self.arrow_feedback = sc.add_arrows("/vessel/tau", empty, FEEDBACK, shaft_radius=0.6,
+                                            head_radius=1.6, head_length=3.0)
+        self.arrow_env = sc.add_arrows("/vessel/tau_env", empty, ENV, shaft_radius=0.5,
+                                       head_radius=1.4, head_length=3.0)
+        self.arrow_pred = sc.add_arrows("/vessel/tau_p", empty, PREDICTIVE, shaft_radius=0.5,
+                                        head_radius=1.4, head_length=3.0, visible=False)
+        self.arrow_thrusters = sc.add_arrows("/vessel/thrusters", empty, FEEDBACK,
+                                             shaft_radius=0.4, head_radius=1.0,
+                                             head_length=2.0, visible=False)
+        self._n_thr = 0
+        self.impacts = sc.add_point_cloud("/vessel/impacts", np.zeros((1, 3)), RED,
+                                          point_size=3.0, point_shape="circle",
+                                          precision="float32", visible=False)
+        self.impact_labels = [
+            sc.add_label(f"/vessel/impact_label/{i}", "", visible=False, anchor="bottom-left")
+            for i in range(IMPACT_LABELS)
+        ]
+
+        # Setpoint ghost and operating circles (circles do not turn with the heading).
+        self.ghost = sc.add_frame("/setpoint", show_axes=False)
+        sc.add_mesh_simple("/setpoint/ghost", hull_mesh.vertices, hull_mesh.faces,
+                           color=(220, 220, 220), opacity=0.25, wireframe=False,
+                           cast_shadow=False, receive_shadow=False)
+        self.circles = sc.add_frame("/circles", show_axes=False)
+        self._radii = (float("nan"), float("nan"))
+        self.circle_warning = sc.add_line_segments("/circles/warning", circle_segments(1.0),
+                                                   GREEN, thickness=0.6)
+        self.circle_alarm = sc.add_line_segments("/circles/alarm", circle_segments(1.0),
+                                                 GREEN, thickness=0.9)
+
+        # Trail of past positions: a fixed ring of segments, re-sent as one array.
+        self._trail = np.full((TRAIL_SAMPLES, 3), np.nan)
+        self._trail_n = 0
+        self.trail = sc.add_line_segments("/trail", np.zeros((1, 2, 3)), (250, 250, 250),
+                                          thickness=0.5, visible=False)
+
+        # Ice: batched floes, radar beam and returns, tracks with IDs and velocity.
+        self._floe_v, self._floe_f = _floe_template()
+        self.floes: viser.BatchedMeshHandle | None = None
+        self._floe_ids: tuple[int, ...] = ()
+        self._floe_prev: dict[int, tuple[float, float, float]] = {}
+        self._floe_pos = np.zeros((0, 3), np.float32)
+        self._floe_vel = np.zeros((0, 3), np.float32)
+        self._floe_t = 0.0
+        self.radar = sc.add_line_segments("/vessel/radar", np.zeros((1, 2, 3)), RADAR,
+                                          thickness=0.8, visible=False)
+        self.returns = sc.add_point_cloud("/returns", np.zeros((1, 3)), RADAR, point_size=2.0,
+                                          point_shape="circle", precision="float32",
+                                          visible=False)
+        self.track_vectors = sc.add_line_segments("/tracks", np.zeros((1, 2, 3)), TRACK,
+                                                  thickness=0.8, visible=False)
+        self.track_labels = [
+            sc.add_label(f"/track_label/{i}", "", visible=False, anchor="bottom-left",
+                         font_screen_scale=0.7)
+            for i in range(TRACK_LABELS)
+        ]
+
+    # ------------------------------------------------------------ vessel
+
+    def update(self, s: VesselState) -> None:
+        """Move the vessel, ghost, circles, arrows and trail to state ``s``."""
+        n, e, psi = s.eta
+        self.vessel.position = (n, e, 0.0)
+        self.vessel.wxyz = yaw_wxyz(psi)
+        sn, se, spsi = s.setpoint
+        self.ghost.position = (sn, se, 0.0)
+        self.ghost.wxyz = yaw_wxyz(spsi)
+        self.circles.position = (sn, se, 0.0)
+        radii = (float(s.warning_radius), float(s.alarm_radius))
+        if radii != self._radii and all(math.isfinite(r) and r > 0 for r in radii):
+            self._radii = radii
+            self.circle_warning.points = circle_segments(radii[0])
+            self.circle_alarm.points = circle_segments(radii[1])
+        dev = math.hypot(n - sn, e - se)
+        col = np.asarray(state_colour(dev, *radii), dtype=np.uint8)
+        self.circle_warning.colors = col
+        self.circle_alarm.colors = col
+
+        self.arrow_demand.points = self._force_arrows(s.tau_c)
+        self.arrow_feedback.points = self._force_arrows(s.tau)
+        self.arrow_env.points = self._force_arrows(s.tau_env, z=-5.0)
+        active = bool(s.predictive) and any(abs(x) > 0 for x in s.tau_p)
+        self.arrow_pred.visible = active
+        if active:
+            self.arrow_pred.points = self._force_arrows(s.tau_p, z=-7.0)
+        self._update_thrusters(s)
+
+        self._trail = np.roll(self._trail, -1, axis=0)
+        self._trail[-1] = (n, e, -0.3)
+        self._trail_n = min(self._trail_n + 1, TRAIL_SAMPLES)
+        if self._trail_n >= 2:
+            p = self._trail[-self._trail_n:]
+            self.trail.points = np.stack([p[:-1], p[1:]], axis=1)
+            self.trail.visible = True
+
+    def reset_trail(self) -> None:
+        """Forget the trail (after a restart or a scenario load)."""
+        self._trail[:] = np.nan
+        self._trail_n = 0
+        self.trail.visible = False
+
+    def _force_arrows(self, tau: list[float], z: float | None = None) -> np.ndarray:
+        """Arrows in BODY: [X, Y] at CG, and N as a lateral pair at bow and stern."""
+        z = self._z_arrow if z is None else z
+        h = self.hull
+        cg = np.array([h.x_cg, 0.0, z])
+        fx, fy, mz = (float(v) if math.isfinite(v) else 0.0 for v in tau)
+        f = np.array([fx, fy, 0.0]) * self.force_scale
+        # A moment N is drawn as equal and opposite lateral arrows at +-L/2 (couple).
+        m = mz * self.moment_scale / 2
+        bow = np.array([h.x_bow, 0.0, z])
+        stern = np.array([h.x_stern, 0.0, z])
+        return np.array([
+            [cg, cg + f],
+            [bow, bow + (0.0, m, 0.0)],
+            [stern, stern - (0.0, m, 0.0)],
+        ])
+
+    def _update_thrusters(self, s: VesselState) -> None:
+        thr = s.thrusters
+        if not thr:
+            self.arrow_thrusters.visible = False
+            return
+        h = self.hull
+        k = len(thr)
+        pts = np.zeros((k, 2, 3))
+        col = np.zeros((k, 3), np.uint8)
+        for i, t in enumerate(thr):
+            # ThrusterState has no position yet: spread along the centre line unless given.
+            x = getattr(t, "x", h.x_stern + (i + 0.5) * h.length / k)
+            y = getattr(t, "y", 0.0)
+            a = t.angle
+            f = t.feedback * self.force_scale
+            p0 = np.array([x, y, 2.0])
+            pts[i] = [p0, p0 + (f * math.cos(a), f * math.sin(a), 0.0)]
+            col[i] = RED if t.failed else FEEDBACK
+        self.arrow_thrusters.points = pts
+        self.arrow_thrusters.colors = col
+        self.arrow_thrusters.visible = True
+
+    # ------------------------------------------------------------ ice
+
+    def update_ice(self, ice: IceScene | None, s: VesselState | None) -> None:
+        """New ice picture (2 Hz): floes, radar returns, tracks and predicted impacts."""
+        if ice is None:
+            for node in (self.radar, self.returns, self.track_vectors, self.impacts):
+                node.visible = False
+            if self.floes is not None:
+                self.floes.visible = False
+            for lab in self.track_labels + self.impact_labels:
+                lab.visible = False
+            return
+        self._set_floes(ice)
+        # Radar returns (NED points).
+        r = np.asarray(ice.returns, dtype=np.float32).reshape(-1, 2)
+        if len(r):
+            self.returns.points = np.column_stack([r, np.full(len(r), -1.0, np.float32)])
+            self.returns.visible = True
+        else:
+            self.returns.visible = False
+        # Radar beam in BODY (bearing from the bow).
+        b = ice.radar_bearing
+        self.radar.points = np.array(
+            [[[0.0, 0.0, -8.0], [RADAR_RANGE * math.cos(b), RADAR_RANGE * math.sin(b), -8.0]]]
+        )
+        self.radar.visible = True
+        # Tracks: velocity vectors for all, ID labels for the first TRACK_LABELS.
+        tr = ice.tracks
+        if tr:
+            seg = np.array([[[t.north, t.east, -1.5],
+                             [t.north + TRACK_VECTOR_SECONDS * t.v_north,
+                              t.east + TRACK_VECTOR_SECONDS * t.v_east, -1.5]] for t in tr])
+            self.track_vectors.points = seg
+            self.track_vectors.visible = True
+        else:
+            self.track_vectors.visible = False
+        for i, lab in enumerate(self.track_labels):
+            if i < len(tr):
+                t = tr[i]
+                lab.position = (t.north, t.east, -2.0)
+                lab.text = f"#{t.id} {math.hypot(t.v_north, t.v_east):.1f} m/s"
+                lab.visible = True
+            else:
+                lab.visible = False
+        # Predicted impacts, soonest first, in BODY.
+        hits = sorted((t for t in tr if math.isfinite(t.t_impact)), key=lambda t: t.t_impact)
+        if hits:
+            p = np.array([[t.impact_x, t.impact_y, -3.0] for t in hits], dtype=np.float32)
+            self.impacts.points = p
+            self.impacts.visible = True
+        else:
+            self.impacts.visible = False
+        for i, lab in enumerate(self.impact_labels):
+            if i < len(hits):
+                t = hits[i]
+                lab.position = (t.impact_x, t.impact_y, -4.0)
+                lab.text = f"#{t.id} impact in {t.t_impact:.0f} s"
+                lab.visible = True
+            else:
+                lab.visible = False
+
+    def _set_floes(self, ice: IceScene) -> None:
+        floes = ice.floes
+        ids = tuple(f.id for f in floes)
+        pos = np.array([[f.north, f.east, 0.0] for f in floes], np.float32).reshape(-1, 3)
+        wxyz = yaw_wxyz(np.array([f.heading for f in floes])).astype(np.float32).reshape(-1, 4)
+        # Velocity by differencing the previous picture, to extrapolate between 2 Hz scenes.
+        dt = ice.t - self._floe_t
+        vel = np.zeros_like(pos)
+        if dt > 0:
+            for i, f in enumerate(floes):
+                prev = self._floe_prev.get(f.id)
+                if prev is not None:
+                    vel[i, 0] = (f.north - prev[0]) / dt
+                    vel[i, 1] = (f.east - prev[1]) / dt
+        self._floe_prev = {f.id: (f.north, f.east, f.heading) for f in floes}
+        self._floe_t = ice.t
+        self._floe_pos, self._floe_vel = pos, vel
+        if not floes:
+            if self.floes is not None:
+                self.floes.visible = False
+            return
+        if ids != self._floe_ids or self.floes is None:
+            # Only a change of the floe set re-creates the node; otherwise poses move.
+            if self.floes is not None:
+                self.floes.remove()
+            self.floes = self.server.scene.add_batched_meshes_simple(
+                "/ice/floes", self._floe_v, self._floe_f, batched_wxyzs=wxyz,
+                batched_positions=pos, batched_scales=floe_scales(floes),
+                batched_colors=ICE, lod="off", cast_shadow=False, receive_shadow=False,
+                flat_shading=True,
+            )
+            self._floe_ids = ids
+        else:
+            self.floes.batched_positions = pos
+            self.floes.batched_wxyzs = wxyz
+        self.floes.visible = True
+
+    def extrapolate_ice(self, t: float) -> None:
+        """Move the floes to simulation time ``t`` with their last velocity (smooth 10 Hz)."""
+        if self.floes is None or not len(self._floe_pos):
+            return
+        dt = t - self._floe_t
+        if not 0.0 < dt < 2.0:
+            return
+        self.floes.batched_positions = self._floe_pos + self._floe_vel * dt
+
+    # ------------------------------------------------------------ cameras
+
+    def camera_top(self, client: viser.ClientHandle, s: VesselState | None) -> None:
+        """North-up top view over the vessel (north at the top of the screen)."""
+        n, e = (s.eta[0], s.eta[1]) if s is not None else (0.0, 0.0)
+        with client.atomic():
+            client.camera.up_direction = (0.0, 0.0, -1.0)
+            # A hair south of straight overhead keeps the orbit controls well defined.
+            client.camera.position = (n - 1.0, e, -450.0)
+            client.camera.look_at = (n, e, 0.0)
+
+    def camera_follow(self, client: viser.ClientHandle, s: VesselState | None,
+                      reset: bool = False, delta: np.ndarray | None = None) -> None:
+        """Follow the vessel: with ``reset`` jump astern and above it, else shift by ``delta``.
+
+        Shifting camera and target together by the vessel's motion keeps whatever
+        view the operator has orbited to.
+        """
+        cam = client.camera
+        if reset:
+            n, e, psi = s.eta if s is not None else (0.0, 0.0, 0.0)
+            target = np.array([n, e, 0.0])
+            cam.up_direction = (0.0, 0.0, -1.0)
+            # Position first, then target: the browser keeps its orbit offset otherwise.
+            cam.position = target + (-160.0 * math.cos(psi), -160.0 * math.sin(psi), -90.0)
+            cam.look_at = target
+        elif delta is not None:
+            look_at = np.asarray(cam.look_at) + delta
+            cam.position = np.asarray(cam.position) + delta
+            cam.look_at = look_at
