@@ -63,6 +63,44 @@ def _cmd_station(args: argparse.Namespace) -> int:
         return 2
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from dpstation.reports.sweeps import run_sweep_cli
+
+    try:
+        files = run_sweep_cli(args.kind, args.scenario, args.delta, args.out, args.set or [],
+                              progress=not args.quiet)
+    except ValueError as exc:
+        print(f"dpstation: error: {exc}", file=sys.stderr)
+        return 2
+    for f in files:
+        print(f"wrote {f}")
+    return 0
+
+
+def _endpoints(text: str) -> list[str]:
+    return [e.strip() for e in text.split(",") if e.strip()]
+
+
+def _cmd_cc(args: argparse.Namespace) -> int:
+    from dpstation.link.cc import run_cc
+
+    return run_cc(args.scenario, args.vessel, _endpoints(args.listen), args.zenoh_config,
+                  args.state_hz, args.record, speed=args.speed, ice_field=args.ice_field) or 0
+
+
+def _cmd_os(args: argparse.Namespace) -> int:
+    from dpstation.link.client import run_os
+
+    return run_os(_endpoints(args.connect), args.vessel, args.station, args.host, args.port,
+                  args.zenoh_config, mode=args.mode) or 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from dpstation.link.replay import run_replay
+
+    return run_replay(args.log, args.host, args.port, args.speed) or 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dpstation", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -95,6 +133,46 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--speed", type=float, default=1.0, help="simulation speed-up (0.1-50)")
     st.add_argument("--ice-field", action="store_true", help="start with a drifting ice field")
     st.set_defaults(func=_cmd_station)
+
+    sw = sub.add_parser("sweep", help="parameter sweeps, e.g. the predictive box (Sec. 5.4)")
+    sw.add_argument("sweep", choices=("predictive-box",))
+    sw.add_argument("scenario", help="scenario TOML with an ice.step impact")
+    sw.add_argument("--kind", default="box",
+                    choices=("box", "time-force", "heading-force", "heading-point"))
+    sw.add_argument("--delta", type=int, default=15, help="points per axis (Eqs. 5.6-5.8)")
+    sw.add_argument("--set", action="append", metavar="KEY=VALUE")
+    sw.add_argument("--out", default=None, help="output directory")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=_cmd_sweep)
+
+    cc = sub.add_parser("cc", help="headless control computer serving stations over zenoh")
+    cc.add_argument("--scenario", default=str(_default_station_scenario()))
+    cc.add_argument("--vessel", default="dp1")
+    cc.add_argument("--listen", default="tcp/127.0.0.1:7447",
+                    help="comma-separated zenoh endpoints (default loopback)")
+    cc.add_argument("--zenoh-config", default=None, help="zenoh config file (routers, TLS)")
+    cc.add_argument("--state-hz", type=float, default=10.0)
+    cc.add_argument("--record", default=None, help="write the run log here")
+    cc.add_argument("--speed", type=float, default=1.0)
+    cc.add_argument("--ice-field", action="store_true")
+    cc.set_defaults(func=_cmd_cc)
+
+    os_ = sub.add_parser("os", help="operator station of a remote control computer")
+    os_.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    os_.add_argument("--vessel", default="dp1")
+    os_.add_argument("--station", default="os1", help="this station's id")
+    os_.add_argument("--host", default="127.0.0.1")
+    os_.add_argument("--port", type=int, default=8080)
+    os_.add_argument("--zenoh-config", default=None)
+    os_.add_argument("--mode", default="peer", choices=("peer", "client"))
+    os_.set_defaults(func=_cmd_os)
+
+    rp2 = sub.add_parser("replay", help="play a recorded run into a station")
+    rp2.add_argument("log")
+    rp2.add_argument("--host", default="127.0.0.1")
+    rp2.add_argument("--port", type=int, default=8080)
+    rp2.add_argument("--speed", type=float, default=1.0)
+    rp2.set_defaults(func=_cmd_replay)
     return p
 
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from dpstation.sim import kernel
-from dpstation.sim.loop import Row, build_params, initial_state
+from dpstation.sim.loop import Row, build_params, initial_state, thruster_model
 from dpstation.sim.scenario import DEG, Scenario, StrategySpec, load_scenario
 
 #: gamma_1 .. gamma_5 of Figure 5.4.1: F_p in [0.01, 20] F_I, theta_p in theta_AoI +/- 0.7
@@ -162,7 +162,8 @@ def _run_chunk(template: kernel.Params, row: Row, tau: np.ndarray, t0: np.ndarra
     params = _with_pulses(template, tau, t0, t1)
     m = len(t0)
     state = initial_state([row] * m, params)
-    kernel.run_steps(params, state, 0, nsteps, dt, np.zeros((m, 0, kernel.NLOG)), 1)
+    thr, alloc = thruster_model()
+    kernel.run_steps(params, state, 0, nsteps, dt, np.zeros((m, 0, kernel.NLOG)), 1, alloc, thr)
     return state.ise.copy(), state.diverged.astype(bool)
 
 
@@ -337,7 +338,7 @@ def predictive_box(
     t_ax, f_ax, th_ax = box_axes(impact, delta, gammas)
     x_p, y_p = _point(impact, p_p)
 
-    def pulses(t, f, th):
+    def pulses(t: np.ndarray, f: np.ndarray, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return pulse_tau(f, th, x_p, y_p), t
 
     g = [float(v) for v in gammas]
@@ -380,7 +381,7 @@ def time_vs_force(
     t_ax, f_ax, _ = box_axes(impact, delta, (g1, g2, np.pi, g4, g5))
     x_p, y_p = _point(impact, p_p)
 
-    def pulses(t, f):
+    def pulses(t: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return pulse_tau(f, impact.theta, x_p, y_p), t
 
     settings = dict(delta=float(delta), gamma_1=g1, gamma_2=g2, gamma_4=g4, gamma_5=g5,
@@ -423,7 +424,7 @@ def heading_vs_force(
     x_p, y_p = _point(impact, p_p)
     t_p = impact.time - float(gamma_t)
 
-    def pulses(th, f):
+    def pulses(th: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return pulse_tau(f, th, x_p, y_p), np.full(th.shape, t_p)
 
     settings = dict(delta=float(delta), gamma_1=g1, gamma_2=g2, gamma_3=float(heading_gamma),
@@ -471,7 +472,7 @@ def heading_vs_point(
     t_p = impact.time - float(gamma_t)
     x_i, y_i = impact.point
 
-    def pulses(th, sh):
+    def pulses(th: np.ndarray, sh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return pulse_tau(f_p, th, x_i + sh, y_i), np.full(th.shape, t_p)
 
     settings = dict(delta=float(delta), gamma_3=float(heading_gamma), gamma_t=float(gamma_t),
@@ -522,6 +523,7 @@ def _impact_text(result: BoxResult) -> str:
 
 
 def _plt():
+    """matplotlib.pyplot on the Agg backend, imported on first use."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -590,8 +592,14 @@ def plot_contour(result: BoxResult, path: str | Path, *, dof: str = "pos") -> Pa
     else:
         levels = np.linspace(lo, hi, 25) if hi > lo else np.array([lo - 1e-9, hi + 1e-9])
         cs = ax.contourf(a1, a0, z, levels=levels, cmap="viridis")
-    fig.colorbar(cs, ax=ax, label=f"{'position' if dof == 'pos' else 'heading'} ISE ratio "
-                 "with / without")
+    cbar = fig.colorbar(cs, ax=ax, label=f"{'position' if dof == 'pos' else 'heading'} ISE "
+                        "ratio with / without")
+    if hi / lo > 10:
+        nice = [v * 10.0 ** e for e in range(-3, 4) for v in (1, 2, 5)]
+        ticks = [v for v in nice if lo <= v <= hi]
+        cbar.ax.minorticks_off()
+        cbar.set_ticks(ticks)
+        cbar.set_ticklabels([f"{v:g}" for v in ticks])
     if lo < 1.0 < hi:
         line = ax.contour(a1, a0, z, levels=[1.0], colors="k", linewidths=1.5)
         ax.clabel(line, fmt="1", fontsize=8)

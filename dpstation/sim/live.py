@@ -72,6 +72,13 @@ class LiveSim:
         self.in_command = ""
         self._seq = 0
         self._load(scenario)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile the kernel now (on a throw-away copy), not in the first real-time tick."""
+        params = kernel.Params(*(a.copy() for a in self.params))
+        kernel.run_steps(params, copy_state(self.state), 0, 1, self.dt, self._empty_log, 1,
+                         *self._tp_ap)
 
     # ------------------------------------------------------------------ set-up
 

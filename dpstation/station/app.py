@@ -76,6 +76,9 @@ class StationApp:
         self.panels = Panels(self.server, self.send, scenarios or [], self._camera)
         with self.panels.tabs.add_tab("Trends"):
             self.trends = Trends(self.server)
+        # a late joiner of a remote control computer gets the recent trends at once
+        for past in getattr(source, "history", lambda: [])():
+            self.trends.push(past)
         with self.panels.tabs.add_tab("Alarms"):
             self.alarm_panel = AlarmPanel(self.server, self.send, self.panels.show_reply)
         self._alarms: AlarmList | None = source.latest_alarms()

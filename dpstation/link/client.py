@@ -1,0 +1,439 @@
+"""The operator station's side of the link: :class:`ZenohSource`, a remote ``StateSource``.
+
+It implements the same protocol as :class:`dpstation.station.source.LocalSource`, so
+the station works unchanged against a control computer on another machine.
+
+Threading model
+---------------
+zenoh callbacks (state, ice, alarms, replies, events, CC presence) only put the raw
+sample on a queue. One *worker thread* decodes, validates the schema version,
+updates the latest-value slots, calls the station's subscribers, matches replies to
+waiting :meth:`ZenohSource.send` calls (by station id and seq) and fetches the full
+picture from the CC's ``picture`` queryable when the CC (re)appears. ``send`` runs in
+the caller's thread and waits on an event for its reply, with a timeout.
+
+Link loss: :meth:`ZenohSource.connected` is False when the CC's liveliness token is
+gone or no state came for ``stale_after`` seconds (2 s), so the station shows
+"control computer lost" well within 3 s; the zenoh peer keeps retrying its connect
+endpoints and the source picks the CC up again by itself when it returns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import queue
+import secrets
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import zenoh
+
+from dpstation.link import keys as K
+from dpstation.link import messages as msg
+from dpstation.link.config import endpoints, os_config
+
+Published = msg.VesselState | msg.IceScene | msg.AlarmList
+Subscriber = Callable[[Published], None]
+_reply_decoder = msgspec.msgpack.Decoder(msg.Reply)
+
+
+class _Pending:
+    __slots__ = ("event", "reply")
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.reply: msg.Reply | None = None
+
+
+class ZenohSource:
+    """A :class:`~dpstation.station.source.StateSource` fed by a remote control computer.
+
+    Parameters
+    ----------
+    conf : zenoh configuration (:func:`dpstation.link.config.os_config`).
+    vessel_id : the vessel to watch.
+    station_id : this station's id (one key chunk); browsers of this station send as
+        ``"<station_id>/<browser id>"``.
+    timeout : how long :meth:`send` waits for the reply [s].
+    stale_after : no state for this long means the control computer is lost [s].
+    start : open the session and fetch the picture at once (else call :meth:`start`).
+    """
+
+    def __init__(self, conf: zenoh.Config, vessel_id: str = "dp1", station_id: str = "os1",
+                 timeout: float = 2.0, stale_after: float = 2.0, start: bool = True) -> None:
+        self.conf = conf
+        self.keys = K.Keys(vessel_id)
+        self.station_id = K.check_id("station id", station_id)
+        self.timeout = timeout
+        self.stale_after = stale_after
+        self.refused = ""  # why this station refuses the CC (schema mismatch), "" if fine
+        self.errors = 0  # undecodable messages received
+        self._latest: msg.VesselState | None = None
+        self._latest_ice: msg.IceScene | None = None
+        self._latest_alarms: msg.AlarmList | None = None
+        self._history: list[msg.VesselState] = []
+        self._config: dict[str, Any] = {}
+        self._events: deque[K.Event] = deque(maxlen=1000)
+        self._last_rx = -float("inf")
+        self._cc_present = False
+        self._need_picture = threading.Event()
+        self._inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self._subs: list[Subscriber] = []
+        self._reply_subs: list[Callable[[msg.Reply], None]] = []
+        self._subs_lock = threading.Lock()
+        self._pending: dict[tuple[str, int], _Pending] = {}
+        self._pending_lock = threading.Lock()
+        # seq starts at a random point so replies to a previous run are never matched
+        self._seq = itertools.count(secrets.randbelow(1 << 30) + 1)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._session: zenoh.Session | None = None
+        self._decls: list[Any] = []
+        if start:
+            self.start()
+
+    # ------------------------------------------------------------ lifecycle
+
+    def start(self) -> ZenohSource:
+        """Open the session, subscribe, announce presence and fetch the current picture."""
+        if self._session is not None:
+            return self
+        s = self._session = zenoh.open(self.conf)
+        k, inbox = self.keys, self._inbox
+
+        def put(kind: str) -> Callable[[zenoh.Sample], None]:
+            return lambda smp: inbox.put((kind, smp.payload.to_bytes()))
+
+        self._pub_cmd = s.declare_publisher(
+            k.commands, encoding=zenoh.Encoding("application/msgpack"), express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.INTERACTIVE_HIGH)
+        self._decls = [
+            s.declare_subscriber(k.state, put("state")),
+            s.declare_subscriber(k.ice, put("ice")),
+            s.declare_subscriber(k.alarms, put("alarms")),
+            s.declare_subscriber(k.replies, put("reply")),
+            s.declare_subscriber(k.events, put("event")),
+            s.liveliness().declare_subscriber(
+                k.presence_cc, lambda smp: inbox.put(("cc", smp.kind)), history=True),
+        ]
+        self._token = s.liveliness().declare_token(k.presence_os(self.station_id))
+        self._fetch_picture()  # a late joiner has the whole picture before start returns
+        self._thread = threading.Thread(target=self._run, name=f"dpstation-os-{self.station_id}",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the worker, undeclare everything (before closing the session) and close."""
+        self._stop.set()
+        self._inbox.put(("stop", None))
+        if self._thread is not None:
+            self._thread.join(3.0)
+        if self._session is not None:
+            with contextlib.suppress(Exception):
+                self._token.undeclare()
+            for d in [*self._decls, self._pub_cmd]:
+                with contextlib.suppress(Exception):
+                    d.undeclare()
+            with contextlib.suppress(Exception):
+                self._session.close()
+            self._session = None
+
+    close = stop
+
+    def __enter__(self) -> ZenohSource:
+        return self.start()
+
+    def __exit__(self, *_: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------ StateSource protocol
+
+    def latest(self) -> msg.VesselState | None:
+        return self._latest
+
+    def latest_ice(self) -> msg.IceScene | None:
+        return self._latest_ice
+
+    def latest_alarms(self) -> msg.AlarmList | None:
+        return self._latest_alarms
+
+    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
+        with self._subs_lock:
+            self._subs.append(callback)
+
+        def unsubscribe() -> None:
+            with self._subs_lock:
+                if callback in self._subs:
+                    self._subs.remove(callback)
+
+        return unsubscribe
+
+    def send(self, command: msg.Command, station_id: str = "") -> msg.Reply:
+        """Send a command and wait for the CC's reply (never raises)."""
+        sid = self.wire_id(station_id)
+        seq = next(self._seq)
+        if self.refused:
+            return msg.Reply(seq=seq, station_id=sid, accepted=False, reason=self.refused)
+        if not self._cc_present or self._session is None:
+            return msg.Reply(seq=seq, station_id=sid, accepted=False,
+                             reason="control computer lost: command not sent")
+        env = msg.CommandEnvelope(schema_major=msg.SCHEMA_MAJOR, station_id=sid, seq=seq,
+                                  command=command)
+        slot = _Pending()
+        with self._pending_lock:
+            self._pending[(sid, seq)] = slot
+        try:
+            self._pub_cmd.put(msg.encode(env))
+            if slot.event.wait(self.timeout) and slot.reply is not None:
+                return slot.reply
+            return msg.Reply(seq=seq, station_id=sid, accepted=False,
+                             reason=f"no reply from the control computer within "
+                                    f"{self.timeout:g} s")
+        except Exception as exc:  # noqa: BLE001 - the station gets a reply, not a crash
+            return msg.Reply(seq=seq, station_id=sid, accepted=False,
+                             reason=f"link error: {exc}")
+        finally:
+            with self._pending_lock:
+                self._pending.pop((sid, seq), None)
+
+    def connected(self) -> bool:
+        """True while the CC's token is present and states arrive (and its schema is ours)."""
+        return (self._cc_present and not self.refused
+                and time.monotonic() - self._last_rx < self.stale_after)
+
+    # ------------------------------------------------------------ extras
+
+    def wire_id(self, station_id: str = "") -> str:
+        """The station id put on the wire for a browser id (``os1`` or ``os1/os-3``)."""
+        if not station_id or station_id == self.station_id:
+            return self.station_id
+        return f"{self.station_id}/{station_id}"
+
+    def history(self) -> list[msg.VesselState]:
+        """Recent states (oldest first) served by the CC at join time, for the trend plots."""
+        return list(self._history)
+
+    def config(self) -> dict[str, Any]:
+        """The CC's configuration/scenario snapshot (from the last picture)."""
+        return dict(self._config)
+
+    def events(self) -> list[K.Event]:
+        """Link events received so far (the last 1000)."""
+        return list(self._events)
+
+    def cc_present(self) -> bool:
+        """True while the CC's liveliness token is seen."""
+        return self._cc_present
+
+    def subscribe_replies(self, callback: Callable[[msg.Reply], None]) -> Callable[[], None]:
+        """Call ``callback(reply)`` for every reply on the link (any station); tests/tools."""
+        with self._subs_lock:
+            self._reply_subs.append(callback)
+
+        def unsubscribe() -> None:
+            with self._subs_lock:
+                if callback in self._reply_subs:
+                    self._reply_subs.remove(callback)
+
+        return unsubscribe
+
+    def send_raw(self, payload: bytes) -> None:
+        """Publish arbitrary bytes on the commands key without waiting (fuzzing, tools)."""
+        self._pub_cmd.put(payload)
+
+    def fetch_picture(self, timeout: float = 2.0) -> K.Picture | None:
+        """Query the CC's full picture now (also updates the latest-value slots)."""
+        return self._fetch_picture(timeout)
+
+    # ------------------------------------------------------------ worker
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                kind, data = self._inbox.get(timeout=0.25)
+            except queue.Empty:
+                kind, data = "", None
+            try:
+                if kind:
+                    self._handle(kind, data)
+                if self._need_picture.is_set() and self._cc_present:
+                    self._need_picture.clear()
+                    if self._fetch_picture() is None:
+                        self._need_picture.set()  # CC not answering yet: try again
+            except Exception:  # noqa: BLE001 - a bad message must not stop the station
+                self.errors += 1
+
+    def _handle(self, kind: str, data: Any) -> None:
+        if kind == "cc":
+            present = data == zenoh.SampleKind.PUT
+            if present and not self._cc_present:
+                self._need_picture.set()
+            self._cc_present = present
+        elif kind == "state":
+            s = self._decode(K.state_decoder, data)
+            if s is not None:
+                self._last_rx = time.monotonic()
+                self._latest = s
+                self._notify(s)
+        elif kind == "ice":
+            ice = self._decode(K.ice_decoder, data)
+            if ice is not None:
+                self._latest_ice = ice
+                self._notify(ice)
+        elif kind == "alarms":
+            al = self._decode(K.alarms_decoder, data)
+            if al is not None:
+                self._latest_alarms = al
+                self._notify(al)
+        elif kind == "reply":
+            r = _reply_decoder.decode(data)
+            with self._pending_lock:
+                slot = self._pending.get((r.station_id, r.seq))
+            if slot is not None:
+                slot.reply = r
+                slot.event.set()
+            with self._subs_lock:
+                rsubs = list(self._reply_subs)
+            for cb in rsubs:
+                with contextlib.suppress(Exception):
+                    cb(r)
+        elif kind == "event":
+            ev = self._decode(K.event_decoder, data)
+            if ev is not None:
+                self._events.append(ev)
+
+    def _decode(self, decoder: msgspec.msgpack.Decoder, data: bytes) -> Any:
+        """Decode and schema-check one message; None (and a reason) if it is not for us."""
+        try:
+            m = decoder.decode(data)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            major = K.schema_of(data)
+            if major not in (-1, msg.SCHEMA_MAJOR):
+                self._refuse(major)
+            self.errors += 1
+            return None
+        if m.schema_major != msg.SCHEMA_MAJOR:
+            self._refuse(m.schema_major)
+            return None
+        self.refused = ""
+        return m
+
+    def _refuse(self, major: int) -> None:
+        self.refused = (f"control computer speaks schema version {major}; this station speaks "
+                        f"{msg.SCHEMA_MAJOR}: refused (update one of them)")
+
+    def _notify(self, m: Published) -> None:
+        with self._subs_lock:
+            subs = list(self._subs)
+        for cb in subs:
+            try:
+                cb(m)
+            except Exception:  # noqa: BLE001 - one bad subscriber must not stop the others
+                self.errors += 1
+
+    def _fetch_picture(self, timeout: float = 2.0) -> K.Picture | None:
+        if self._session is None:
+            return None
+        pic = None
+        for rep in self._session.get(self.keys.picture, timeout=timeout):
+            if rep.ok is None:
+                continue
+            data = rep.ok.payload.to_bytes()
+            try:
+                pic = K.picture_decoder.decode(data)
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                major = K.schema_of(data)
+                if major not in (-1, msg.SCHEMA_MAJOR):
+                    self._refuse(major)
+                self.errors += 1
+                continue
+        if pic is None:
+            return None
+        if pic.schema_major != msg.SCHEMA_MAJOR:
+            self._refuse(pic.schema_major)
+            return None
+        self._cc_present = True
+        self._history = list(pic.trend)
+        self._config = dict(pic.config)
+        if pic.state is not None and (self._latest is None or self._latest.t <= pic.state.t
+                                      or pic.state.t < 1.0):
+            self._latest = pic.state
+            self._last_rx = time.monotonic()
+            self._notify(pic.state)
+        if pic.ice is not None:
+            self._latest_ice = pic.ice
+            self._notify(pic.ice)
+        if pic.alarms is not None:
+            self._latest_alarms = pic.alarms
+            self._notify(pic.alarms)
+        return pic
+
+
+# ------------------------------------------------------------------ entry points
+
+
+def run_os(connect: str | list[str] | None = None, vessel_id: str = "dp1",
+           station_id: str = "os1", host: str = "127.0.0.1", port: int = 8080,
+           config_file: str | Path | None = None, mode: str = "peer") -> int:
+    """Serve an operator station for a remote control computer (``dpstation os``).
+
+    Parameters
+    ----------
+    connect : CC endpoint(s), comma-separated (default ``tcp/127.0.0.1:7447``).
+    vessel_id : the vessel to watch.
+    station_id : this station's id.
+    host, port : where the browser station is served (loopback by default).
+    config_file : zenoh configuration file passed through (routers, TLS, auth).
+    mode : zenoh mode, ``peer`` (default) or ``client`` (through a router).
+
+    Returns
+    -------
+    Process exit code.
+    """
+    from dpstation.station.app import serve
+
+    source = ZenohSource(os_config(endpoints(connect), config_file, mode=mode), vessel_id,
+                         station_id)
+    scenarios = source.config().get("scenarios") or []
+    app = serve(source, host, port, scenarios=scenarios)
+    state = "connected" if source.connected() else "waiting for the control computer"
+    print(f"dpstation os: station {station_id!r} at {app.url}, vessel {vessel_id!r} "
+          f"({state}); Ctrl-C to stop", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+        source.stop()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dpstation.link.client [--connect ...] [--station ...]``."""
+    p = argparse.ArgumentParser(prog="dpstation os", description="remote operator station")
+    p.add_argument("--connect", default=None,
+                   help="CC endpoint(s), comma-separated (default tcp/127.0.0.1:7447)")
+    p.add_argument("--vessel", default="dp1")
+    p.add_argument("--station", default="os1", help="station id (letters, digits, - _)")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--zenoh-config", default=None, help="zenoh config file (passed through)")
+    p.add_argument("--mode", default="peer", choices=("peer", "client"))
+    a = p.parse_args(argv)
+    return run_os(a.connect, a.vessel, a.station, a.host, a.port, a.zenoh_config, a.mode)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

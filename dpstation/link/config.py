@@ -1,0 +1,91 @@
+"""Build the zenoh configuration for the control computer and the operator stations.
+
+Defaults follow docs/protocol.md and anchors.md: explicit endpoints on loopback
+(``tcp/127.0.0.1:7447``), multicast scouting off, peer mode with connect retry so
+a station reconnects by itself when the control computer comes back. A zenoh
+configuration file (JSON5/YAML) is passed through untouched for routers, TLS and
+user/password authentication; explicit ``listen``/``connect`` arguments then
+override its endpoints.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MODES = ("peer", "client", "router")
+
+
+def make_config(
+    mode: str | None = "peer",
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] | None = None,
+    config_file: str | Path | None = None,
+    multicast: bool = False,
+    retry_ms: tuple[int, int] = (250, 1000),
+) -> zenoh.Config:
+    """A zenoh :class:`zenoh.Config` for one dpstation process.
+
+    Parameters
+    ----------
+    mode : zenoh mode: ``peer`` (default), ``client`` (needs a router or peer to be up)
+        or ``router``. Ignored when ``config_file`` sets a mode and ``mode`` is None.
+    listen, connect : explicit endpoints, e.g. ``["tcp/127.0.0.1:7447"]``; None keeps the
+        file's (or zenoh's) value, ``[]`` clears it.
+    config_file : optional zenoh configuration file, loaded first and passed through.
+    multicast : enable multicast scouting (off by default: unreliable in containers/CI).
+    retry_ms : initial and maximum connect-retry period [ms]; a peer keeps retrying its
+        connect endpoints, which is how a station reconnects to a restarted CC.
+
+    Returns
+    -------
+    The configuration, ready for :func:`zenoh.open`.
+    """
+    conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    if mode is not None:
+        if mode not in MODES:
+            raise ValueError(f"zenoh mode must be one of {MODES}, got {mode!r}")
+        conf.insert_json5("mode", json.dumps(mode))
+    if listen is not None:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect is not None:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if not config_file or not multicast:
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
+    if not config_file:
+        conf.insert_json5("connect/exit_on_failure", "false")
+        conf.insert_json5("connect/retry", json.dumps({
+            "period_init_ms": int(retry_ms[0]), "period_max_ms": int(retry_ms[1]),
+            "period_increase_factor": 2.0}))
+    return conf
+
+
+def cc_config(listen: Sequence[str] | None = None, config_file: str | Path | None = None,
+              multicast: bool = False) -> zenoh.Config:
+    """Control-computer configuration: a peer listening on ``listen`` (loopback default)."""
+    if listen is None and not config_file:
+        listen = [DEFAULT_ENDPOINT]
+    return make_config("peer", listen=listen, connect=None, config_file=config_file,
+                       multicast=multicast)
+
+
+def os_config(connect: Sequence[str] | None = None, config_file: str | Path | None = None,
+              mode: str = "peer", multicast: bool = False) -> zenoh.Config:
+    """Operator-station configuration: connects to ``connect`` (loopback default), no listen."""
+    if connect is None and not config_file:
+        connect = [DEFAULT_ENDPOINT]
+    listen: list[str] | None = [] if not config_file else None
+    return make_config(mode, listen=listen, connect=connect, config_file=config_file,
+                       multicast=multicast)
+
+
+def endpoints(value: str | Sequence[str] | None) -> list[str] | None:
+    """Split a comma-separated endpoint argument (CLI) into a list; None stays None."""
+    if value is None:
+        return None
+    items = value.split(",") if isinstance(value, str) else list(value)
+    return [e.strip() for e in items if e.strip()]
