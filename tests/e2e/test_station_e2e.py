@@ -2,13 +2,12 @@
 
 Run with ``pytest -m e2e tests/e2e``. Skipped (with the reason) only when
 Debian's ``/usr/bin/chromium`` is missing; never uses ``playwright install``.
-Screenshots go to ``test-artifacts/`` (and ``docs/station.png``).
+Screenshots go to ``test-artifacts/`` (docs/station.png is a copy made by hand).
 """
 
 from __future__ import annotations
 
 import math
-import shutil
 import socket
 import time
 from collections.abc import Iterator
@@ -111,7 +110,6 @@ def test_page_loads_with_scene(page, station) -> None:
     _wait(lambda: "/ice/floes" in app.server.scene._handle_from_node_name, 10, "ice floes")
     time.sleep(3.0)  # let swiftshader draw a few frames
     page.screenshot(path=str(ARTIFACTS / "station_load.png"))
-    shutil.copy(ARTIFACTS / "station_load.png", ROOT / "docs" / "station.png")
     # Readouts arrive: simulated time in the header advances.
     header = page.get_by_text("DP AUTO").first.locator("xpath=..")
     text1 = header.inner_text()
