@@ -351,7 +351,8 @@ def test_cc_killed_and_restarted_and_record_survives(tmp_path: Path) -> None:
         cc.record = tmp_path / "run2.rec"
         cc.start()
         assert wait_for(src.connected, STARTUP)
-        assert src.latest().t < t_seen  # a new run
+        # a new run: its first states replace the last one seen before the kill
+        assert wait_for(lambda: src.latest().t < t_seen, 10.0)
         assert src.send(m.TakeCommand()).accepted
     finally:
         src.stop()
