@@ -406,6 +406,24 @@ def notch_tv_step(w_n: float, zeta: float, q: float, dt: float, s: np.ndarray, x
 
 
 @nb.njit(cache=True)
+def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, x: float) -> float:
+    """:func:`notch_tv_step` with the pre-warped gain ``g = tan(w_n dt / 2)`` given.
+
+    Several notches tuned to the same frequency (one per signal of a DOF) share one
+    ``tan``; the arithmetic is the same as :func:`notch_tv_step`, bit for bit.
+    """
+    r2 = 1.0 / q
+    hp = (x - (r2 + g) * s[0] - s[1]) / (1.0 + g * (r2 + g))
+    v1 = g * hp
+    bp = v1 + s[0]
+    s[0] = bp + v1
+    v2 = g * bp
+    lp = v2 + s[1]
+    s[1] = lp + v2
+    return x - (r2 - 2.0 * zeta) * bp
+
+
+@nb.njit(cache=True)
 def notch_tv_steady_state(x: float, s: np.ndarray) -> None:
     """Set the :func:`notch_tv_step` state to rest under a constant input ``x``."""
     s[0] = 0.0

@@ -35,7 +35,9 @@ import numpy as np
 from dpstation.control.allocation import allocate_nb, extended_to_demand_nb
 from dpstation.control.pid import pid_force
 from dpstation.model.thrusters import tau_from_feedback_nb, thruster_step_nb
-from dpstation.signal.filters import notch_tv_step
+import math
+
+from dpstation.signal.filters import notch_tv_step_g
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
 
@@ -363,6 +365,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     tau_env = np.zeros(3)
     a_in = np.zeros(3)
     v_in = np.zeros(3)
+    gw = np.zeros(3)
     nthr = s.thr_force.shape[1]
     f_new = np.zeros(s.f_ext.shape[1])
     force_new = np.zeros(nthr)
@@ -395,6 +398,14 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                                                 p.wf_track_input[i])
     trk_cfg, sel_cfg, div_limit = p.trk_cfg[i], p.sel_cfg[i], p.div_limit[i]
     has_sine = sine_w != 0.0
+    # identity filters and zero gains cost nothing (and change nothing) when skipped
+    aff_filtered = not (aff_c[0] == 1.0 and aff_c[1] == 0.0 and aff_c[2] == 0.0
+                        and aff_c[3] == 0.0 and aff_c[4] == 0.0)
+    afb_on = False
+    for a in range(3):
+        for b in range(3):
+            if afb_km[a, b] != 0.0:
+                afb_on = True
     ref_order, ref_t, ref_w, ref_zeta = p.ref_order[i], p.ref_t[i], p.ref_w[i], p.ref_zeta[i]
     ref_vmax, ref_amax = p.ref_vmax[i], p.ref_amax[i]
     # row views (state)
@@ -481,10 +492,13 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             g = on * wf_pre
             for j in range(3):
                 w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
-                ef = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[j], e[j])
-                vf = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[3 + j], nu_t[j])
-                e[j] = g * ef + (1.0 - g) * e[j]
-                nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
+                gw[j] = math.tan(0.5 * w * dt)  # pre-warped gain, shared by the DOF's notches
+            if wf_pre != 0:
+                for j in range(3):
+                    ef = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[j], e[j])
+                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[3 + j], nu_t[j])
+                    e[j] = g * ef + (1.0 - g) * e[j]
+                    nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
         else:
             s.wf_reason[i] = 3
         s.wf_on[i] = on
@@ -499,33 +513,34 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             # the AFF's acceleration and velocity too; the thrust feedback stays unfiltered
             # (Section 6.2.2: "the pre-controller placement only filters the outer loop")
             g = on * wf_pre
-            for j in range(3):
-                w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
-                af = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[9 + j], a_in[j])
-                vf = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[12 + j], v_in[j])
-                a_in[j] = g * af + (1.0 - g) * a_in[j]
-                v_in[j] = g * vf + (1.0 - g) * v_in[j]
+            if wf_pre != 0:
+                for j in range(3):
+                    af = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[9 + j], a_in[j])
+                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[12 + j], v_in[j])
+                    a_in[j] = g * af + (1.0 - g) * a_in[j]
+                    v_in[j] = g * vf + (1.0 - g) * v_in[j]
         for j in range(3):
             acc = -dslot[6 + j]
             for m in range(3):
                 acc += m_bar[j, m] * a_in[m] + d_bar[j, m] * v_in[m]
-            tau_ff[j] = biquad_step(aff_c, aff_z[j], acc)
+            tau_ff[j] = biquad_step(aff_c, aff_z[j], acc) if aff_filtered else acc
         # acceleration feedback (Chapter 3), h_m(s) then K_m
-        for j in range(3):
-            a_f[j] = biquad_step(afb_c, afb_z[j], nudot[j])
+        if afb_on:
+            for j in range(3):
+                a_f[j] = biquad_step(afb_c, afb_z[j], nudot[j])
         # predictive pulse (5.9)
         on_p = 1.0 if (pred_t0 <= t < pred_t1) else 0.0
         for j in range(3):
             tau_p[j] = on_p * pred_tau[j]
-            tau_c[j] = (tau_pid[j] - aff_gain * tau_ff[j] + tau_p[j]
-                        - (afb_km[j, 0] * a_f[0] + afb_km[j, 1] * a_f[1]
-                           + afb_km[j, 2] * a_f[2]))
+            tau_c[j] = tau_pid[j] - aff_gain * tau_ff[j] + tau_p[j]
+            if afb_on:
+                tau_c[j] -= afb_km[j, 0] * a_f[0] + afb_km[j, 1] * a_f[1] + afb_km[j, 2] * a_f[2]
         if wf_enabled != 0:
             g = on * wf_post
-            for j in range(3):
-                w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
-                yf = notch_tv_step(w, wf_zeta, wf_q, dt, wf_s[6 + j], tau_c[j])
-                tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
+            if wf_post != 0:
+                for j in range(3):
+                    yf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[6 + j], tau_c[j])
+                    tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
         # 5. metrics (Section 7.1.7) on the state at t_k
         en = dn
         ee = de

@@ -283,3 +283,20 @@ def test_filter_figures_written(tmp_path):
 
     w = np.array([0.3])
     np.testing.assert_allclose(inverted_jonswap(w), 1.0 / wave_spectrum_params(4.8, 0.3)[1])
+
+
+def test_notch_with_shared_gain_equals_notch_tv_step_bitwise():
+    # the kernel computes tan(w dt / 2) once per DOF and runs five notches with it
+    import math
+
+    from dpstation.signal.filters import notch_tv_step, notch_tv_step_g
+
+    rng = np.random.default_rng(5)
+    s1, s2 = np.zeros(2), np.zeros(2)
+    for k in range(2000):
+        w = 0.5 + 0.6 * np.sin(0.001 * k)
+        x = rng.normal()
+        y1 = notch_tv_step(w, 0.1, 1.0, 0.05, s1, x)
+        y2 = notch_tv_step_g(math.tan(0.5 * w * 0.05), 0.1, 1.0, s2, x)
+        assert y1 == y2
+    assert np.array_equal(s1, s2)
