@@ -27,6 +27,7 @@ Controller variants are not chosen by ``if`` on names: each is a set of gains
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba as nb
@@ -35,8 +36,6 @@ import numpy as np
 from dpstation.control.allocation import allocate_nb, extended_to_demand_nb
 from dpstation.control.pid import pid_force
 from dpstation.model.thrusters import tau_from_feedback_nb, thruster_step_nb
-import math
-
 from dpstation.signal.filters import notch_tv_step_g
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
