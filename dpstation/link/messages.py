@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import msgspec
 
-#: Major.minor; a peer with another major version is refused.
-SCHEMA_VERSION = (1, 0)
+#: Major.minor; a peer with another major version is refused. 1.1: thruster positions.
+SCHEMA_VERSION = (1, 1)
 SCHEMA_MAJOR = SCHEMA_VERSION[0]
 
 
@@ -46,6 +46,8 @@ class ThrusterState(msgspec.Struct, frozen=True):
     angle: float  # rad
     capacity: float  # N
     failed: bool = False
+    x: float = 0.0  # position w.r.t. CG, BODY [m]
+    y: float = 0.0
 
 
 class VesselState(msgspec.Struct, frozen=True, tag="state"):

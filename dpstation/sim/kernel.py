@@ -331,7 +331,7 @@ def _reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d,
     eta_d[2] = wrap_small(eta_d[2])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
     """Advance every row of ``s`` by ``nsteps`` steps of ``dt`` starting at step ``k0``.
 
@@ -341,11 +341,12 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
     with ``act_alloc = 1``).
     """
     n = s.eta.shape[0]
+    # nogil: the station's and the link's threads keep running while a tick computes
     for i in range(n):
         _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     """All steps of row ``i``; the row's views are taken once, outside the time loop."""
     nbuf = s.buf.shape[1]

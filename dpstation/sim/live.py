@@ -20,7 +20,7 @@ from dpstation.link import messages as msg
 from dpstation.sim import kernel
 from dpstation.sim.alarms import AlarmBook
 from dpstation.sim.loop import build_params, copy_state, initial_state, rows_for, thruster_model
-from dpstation.sim.scenario import DEG, Scenario, ScenarioError, load_scenario
+from dpstation.sim.scenario import DEG, THRUSTER_NAMES, Scenario, ScenarioError, load_scenario
 
 #: Kernel parameters that make up a controller strategy (switched together).
 STRATEGY_FIELDS = ("kp", "kd", "ki", "kp3", "kd3", "aff_gain", "m_bar", "d_bar", "delay",
@@ -256,8 +256,13 @@ class LiveSim:
         elif isinstance(cmd, msg.SetIceField):
             self._set_ice_field(cmd)
         elif isinstance(cmd, msg.FailThruster):
-            raise Refused("thruster failure needs per-thruster allocation, which this "
-                          "control computer does not run yet (generalized-force actuator)")
+            if p.act_alloc[0] == 0:
+                raise Refused("this scenario uses the generalized-force actuator; thruster "
+                              "failures need actuator.model = \"thrusters\"")
+            if cmd.name not in THRUSTER_NAMES:
+                raise Refused(f"unknown thruster {cmd.name!r}; have {list(THRUSTER_NAMES)}")
+            # takes effect at the next step; allocation redistributes at once
+            p.thr_fail_t[0, THRUSTER_NAMES.index(cmd.name)] = self.t if cmd.failed else math.inf
         elif isinstance(cmd, msg.SetSimulation):
             _in_range("speed", cmd.speed, 0.1, SPEEDS_MAX, "x")
             self.paused, self.speed = bool(cmd.paused), float(cmd.speed)
@@ -352,6 +357,10 @@ class LiveSim:
         if s.diverged[0]:
             book.update("diverged", True, t, "alarm", "position",
                         "position lost: deviation beyond the divergence limit")
+        if p.act_alloc[0] != 0:
+            for q, name in enumerate(THRUSTER_NAMES):
+                book.update(f"thr_fail_{name}", bool(p.thr_fail_t[0, q] <= t), t, "alarm",
+                            "thrusters", f"thruster {name} failed")
 
     # ------------------------------------------------------------------ outputs
 
@@ -390,7 +399,23 @@ class LiveSim:
             environment=env, ise=s.ise[0].tolist(), max_pos_error=float(s.max_pos[0]),
             scenario=self.scenario.name, warning_radius=self.warning_radius,
             alarm_radius=self.alarm_radius, in_command=self.in_command,
+            thrusters=self._thrusters(),
         )
+
+    def _thrusters(self) -> list[msg.ThrusterState]:
+        if self.params.act_alloc[0] == 0:
+            return []
+        s = self.state
+        tp = self._tp_ap[1]
+        return [
+            msg.ThrusterState(
+                name=name, demand=float(s.thr_dforce[0, q]), feedback=float(s.thr_force[0, q]),
+                angle_demand=float(s.thr_dangle[0, q]), angle=float(s.thr_angle[0, q]),
+                capacity=float(max(abs(tp.f_min[q]), abs(tp.f_max[q]))),
+                failed=bool(s.thr_mask[0, q] == 0.0), x=float(tp.x[q]), y=float(tp.y[q]),
+            )
+            for q, name in enumerate(THRUSTER_NAMES)
+        ]
 
     def ice_scene(self) -> msg.IceScene | None:
         if self.ice_field is None:

@@ -45,6 +45,7 @@ def _fingerprint(sim: LiveSim) -> bytes:
         (m.LoadScenario(name="nope"), "no scenario 'nope'"),
         (m.AckAlarm(id=12345), "no alarm with id 12345"),
         (m.GiveCommand(), "not in command"),
+        (m.FailThruster(name="bow_jet"), "unknown thruster 'bow_jet'"),
     ],
 )
 def test_refused_commands_say_why_and_change_nothing(live, command, fragment):
@@ -121,3 +122,24 @@ def test_fuzzed_payloads_never_raise(payload):
 
 
 _FUZZ_SIM = LiveSim(load_scenario(SCENARIOS / "station.toml"), scenario_dir=SCENARIOS)
+
+
+def test_thruster_failure_redistributes_and_raises_an_alarm(live):
+    assert live.handle(m.SetStrategy(name="AFF")).accepted
+    assert live.handle(m.FailThruster(name="bow_azimuth")).accepted
+    live.step(int(60 / live.dt))
+    thr = {t.name: t for t in live.snapshot().thrusters}
+    assert thr["bow_azimuth"].failed and thr["bow_azimuth"].feedback == 0.0
+    assert not thr["bow_tunnel"].failed
+    assert any(a.source == "thrusters" and "bow_azimuth" in a.text and a.active
+               for a in live.alarms().alarms)
+    assert np.hypot(*live.state.eta[0, :2]) < 1.0  # position kept on four thrusters
+    assert live.handle(m.FailThruster(name="bow_azimuth", failed=False)).accepted
+    live.step(2)
+    assert not {t.name: t for t in live.snapshot().thrusters}["bow_azimuth"].failed
+
+
+def test_generalized_actuator_refuses_thruster_failure():
+    sim = LiveSim(load_scenario(SCENARIOS / "case1_sideways.toml"))
+    r = sim.handle(m.FailThruster(name="bow_tunnel"))
+    assert not r.accepted and "generalized-force actuator" in r.reason
