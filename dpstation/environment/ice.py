@@ -24,7 +24,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_continuous_lyapunov
+from scipy.linalg import solve_continuous_lyapunov
+
+from dpstation.environment.waves import noise_discretisation
 
 
 def impact_force(f_i: float, theta: float, p: tuple[float, float] | np.ndarray) -> np.ndarray:
@@ -82,14 +84,5 @@ def discrete_ice_noise(bandwidth: float, dt: float):
     p = solve_continuous_lyapunov(a, -b @ b.T)
     c = np.array([wb**2, 0.0])
     c = c / np.sqrt(c @ p @ c)
-    n = 2
-    big = np.zeros((2 * n, 2 * n))
-    big[:n, :n] = -a
-    big[:n, n:] = b @ b.T
-    big[n:, n:] = a.T
-    e = expm(big * dt)
-    phi = e[n:, n:].T
-    qd = phi @ e[:n, n:]
-    qd = 0.5 * (qd + qd.T)
-    chol = np.linalg.cholesky(qd)
+    phi, chol = noise_discretisation(a, b, dt)
     return phi, chol, c

@@ -95,9 +95,20 @@ def discrete_wave_model(lam: float, w0: float, sigma: float, dt: float):
     c : (2,) output row.
     """
     a = np.array([[0.0, 1.0], [-(w0**2), -2.0 * lam * w0]])
-    b = np.array([[0.0], [1.0]])
-    # Van Loan: the covariance of the integrated noise over one step.
-    n = 2
+    phi, chol = noise_discretisation(a, np.array([[0.0], [1.0]]), dt)
+    c = np.array([0.0, 2.0 * lam * w0 * sigma])
+    return phi, chol, c
+
+
+def noise_discretisation(a: np.ndarray, b: np.ndarray, dt: float):
+    """Exact discretisation of x' = A x + B w with unit-intensity white noise w.
+
+    Van Loan's method: one matrix exponential gives the transition ``phi`` and the
+    covariance ``Qd`` of the noise integrated over a step; returns ``(phi, chol(Qd))``
+    so that x[k+1] = phi x[k] + chol @ n[k] with n[k] ~ N(0, I) has the continuous
+    process' statistics at any ``dt``.
+    """
+    n = a.shape[0]
     big = np.zeros((2 * n, 2 * n))
     big[:n, :n] = -a
     big[:n, n:] = b @ b.T
@@ -106,9 +117,8 @@ def discrete_wave_model(lam: float, w0: float, sigma: float, dt: float):
     phi = e[n:, n:].T
     qd = phi @ e[:n, n:]
     qd = 0.5 * (qd + qd.T)
-    chol = np.linalg.cholesky(qd + 1e-300 * np.eye(2))
-    c = np.array([0.0, 2.0 * lam * w0 * sigma])
-    return phi, chol, c
+    # tiny diagonal: Qd is positive definite in theory, barely so in floating point
+    return phi, np.linalg.cholesky(qd + 1e-300 * np.eye(n))
 
 
 def stationary_output_variance(lam: float, w0: float, sigma: float) -> float:

@@ -39,9 +39,9 @@ import zenoh
 from dpstation.link import keys as K
 from dpstation.link import messages as msg
 from dpstation.link.config import endpoints, os_config
+from dpstation.station.source import SourceBase
 
 Published = msg.VesselState | msg.IceScene | msg.AlarmList
-Subscriber = Callable[[Published], None]
 _reply_decoder = msgspec.msgpack.Decoder(msg.Reply)
 
 
@@ -53,7 +53,7 @@ class _Pending:
         self.reply: msg.Reply | None = None
 
 
-class ZenohSource:
+class ZenohSource(SourceBase):
     """A :class:`~dpstation.station.source.StateSource` fed by a remote control computer.
 
     Parameters
@@ -76,9 +76,7 @@ class ZenohSource:
         self.stale_after = stale_after
         self.refused = ""  # why this station refuses the CC (schema mismatch), "" if fine
         self.errors = 0  # undecodable messages received
-        self._latest: msg.VesselState | None = None
-        self._latest_ice: msg.IceScene | None = None
-        self._latest_alarms: msg.AlarmList | None = None
+        super().__init__()
         self._history: list[msg.VesselState] = []
         self._config: dict[str, Any] = {}
         self._events: deque[K.Event] = deque(maxlen=1000)
@@ -86,9 +84,7 @@ class ZenohSource:
         self._cc_present = False
         self._need_picture = threading.Event()
         self._inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self._subs: list[Subscriber] = []
         self._reply_subs: list[Callable[[msg.Reply], None]] = []
-        self._subs_lock = threading.Lock()
         self._pending: dict[tuple[str, int], _Pending] = {}
         self._pending_lock = threading.Lock()
         # seq starts at a random point so replies to a previous run are never matched
@@ -157,26 +153,6 @@ class ZenohSource:
         self.stop()
 
     # ------------------------------------------------------------ StateSource protocol
-
-    def latest(self) -> msg.VesselState | None:
-        return self._latest
-
-    def latest_ice(self) -> msg.IceScene | None:
-        return self._latest_ice
-
-    def latest_alarms(self) -> msg.AlarmList | None:
-        return self._latest_alarms
-
-    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
-        with self._subs_lock:
-            self._subs.append(callback)
-
-        def unsubscribe() -> None:
-            with self._subs_lock:
-                if callback in self._subs:
-                    self._subs.remove(callback)
-
-        return unsubscribe
 
     def send(self, command: msg.Command, station_id: str = "") -> msg.Reply:
         """Send a command and wait for the CC's reply (never raises)."""
@@ -333,13 +309,7 @@ class ZenohSource:
                         f"{msg.SCHEMA_MAJOR}: refused (update one of them)")
 
     def _notify(self, m: Published) -> None:
-        with self._subs_lock:
-            subs = list(self._subs)
-        for cb in subs:
-            try:
-                cb(m)
-            except Exception:  # noqa: BLE001 - one bad subscriber must not stop the others
-                self.errors += 1
+        self._fan_out(m)
 
     def _fetch_picture(self, timeout: float = 2.0) -> K.Picture | None:
         if self._session is None:

@@ -12,17 +12,16 @@ import argparse
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 from dpstation.link import messages as msg
 from dpstation.link.recorder import read_records
+from dpstation.station.source import SourceBase
 
 Published = msg.VesselState | msg.IceScene | msg.AlarmList
-Subscriber = Callable[[Published], None]
 
 
-class ReplaySource:
+class ReplaySource(SourceBase):
     """A state source that plays a run record.
 
     Parameters
@@ -41,11 +40,7 @@ class ReplaySource:
         next(iter(read_records(self.path)), None)  # fail early on a bad file
         self.played = 0  # messages delivered
         self.finished = False
-        self._latest: msg.VesselState | None = None
-        self._latest_ice: msg.IceScene | None = None
-        self._latest_alarms: msg.AlarmList | None = None
-        self._subs: list[Subscriber] = []
-        self._lock = threading.Lock()
+        super().__init__()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -62,26 +57,6 @@ class ReplaySource:
             self._thread.join(2.0)
 
     # ------------------------------------------------------------ protocol
-
-    def latest(self) -> msg.VesselState | None:
-        return self._latest
-
-    def latest_ice(self) -> msg.IceScene | None:
-        return self._latest_ice
-
-    def latest_alarms(self) -> msg.AlarmList | None:
-        return self._latest_alarms
-
-    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
-        with self._lock:
-            self._subs.append(callback)
-
-        def unsubscribe() -> None:
-            with self._lock:
-                if callback in self._subs:
-                    self._subs.remove(callback)
-
-        return unsubscribe
 
     def send(self, command: msg.Command, station_id: str = "") -> msg.Reply:
         return msg.Reply(seq=0, station_id=station_id, accepted=False,
@@ -122,13 +97,7 @@ class ReplaySource:
             else:
                 continue  # thrusters and events are in the state / not for the station
             self.played += 1
-            with self._lock:
-                subs = list(self._subs)
-            for cb in subs:
-                try:
-                    cb(m)
-                except Exception:  # noqa: BLE001 - a bad subscriber must not stop playback
-                    pass
+            self._fan_out(m)
 
 
 def run_replay(log: str | Path, host: str = "127.0.0.1", port: int = 8080,

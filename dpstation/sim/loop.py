@@ -48,15 +48,21 @@ def vessel_matrices(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return m, d
 
 
+def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of x' = A x + B u: (Phi, Gamma)."""
+    n, m = b.shape
+    big = np.zeros((n + m, n + m))
+    big[:n, :n] = a
+    big[:n, n:] = b
+    e = expm(big * dt)
+    return e[:n, :n], e[:n, n:]
+
+
 @lru_cache(maxsize=64)
 def _plant_discretisation(m_key: tuple, d_key: tuple, t_key: tuple, dt: float):
-    """Exact ZOH discretisation of x = [nu; tau], u = [tau_c; tau_env].
-
-    nu_dot = M^-1 (tau + tau_env - D nu), tau_dot = (tau_c - tau) / T (Eqs. (4.2), (2.1)).
-    """
-    m = np.array(m_key).reshape(3, 3)
+    """x = [nu; tau], u = [tau_c; tau_env]: Eqs. (4.2) and (2.1) together."""
+    m_inv = np.linalg.inv(np.array(m_key).reshape(3, 3))
     d = np.array(d_key).reshape(3, 3)
-    m_inv = np.linalg.inv(m)
     t_inv = np.diag(1.0 / np.array(t_key))
     a = np.zeros((6, 6))
     a[:3, :3] = -m_inv @ d
@@ -65,11 +71,7 @@ def _plant_discretisation(m_key: tuple, d_key: tuple, t_key: tuple, dt: float):
     b = np.zeros((6, 6))
     b[3:, :3] = t_inv
     b[:3, 3:] = m_inv
-    big = np.zeros((12, 12))
-    big[:6, :6] = a
-    big[:6, 6:] = b
-    e = expm(big * dt)
-    return e[:6, :6], e[:6, 6:]
+    return zoh(a, b, dt)
 
 
 @lru_cache(maxsize=1)
@@ -81,15 +83,10 @@ def thruster_model():
 
 @lru_cache(maxsize=64)
 def _vessel_discretisation(m_key: tuple, d_key: tuple, dt: float):
-    """Exact ZOH discretisation of M nu_dot + D nu = u (allocation mode: u = tau + tau_env)."""
-    m = np.array(m_key).reshape(3, 3)
+    """nu alone, u = tau + tau_env (allocation mode: the thrusters give tau)."""
+    m_inv = np.linalg.inv(np.array(m_key).reshape(3, 3))
     d = np.array(d_key).reshape(3, 3)
-    m_inv = np.linalg.inv(m)
-    big = np.zeros((6, 6))
-    big[:3, :3] = -m_inv @ d
-    big[:3, 3:] = m_inv
-    e = expm(big * dt)
-    return e[:3, :3], e[:3, 3:]
+    return zoh(-m_inv @ d, m_inv, dt)
 
 
 def _row_params(row: Row) -> dict[str, np.ndarray]:

@@ -108,7 +108,53 @@ class SourceStats:
     wall_seconds: float = 0.0
 
 
-class LocalSource:
+class SourceBase:
+    """What every :class:`StateSource` shares: the latest messages and the subscribers.
+
+    Subclasses fill ``_latest``, ``_latest_ice`` and ``_latest_alarms`` and hand new
+    messages to :meth:`_fan_out`; a subscriber that raises is counted, never fatal.
+    """
+
+    def __init__(self) -> None:
+        self._subs_lock = threading.Lock()
+        self._subs: list[Subscriber] = []
+        self._latest: VesselState | None = None
+        self._latest_ice: IceScene | None = None
+        self._latest_alarms: AlarmList | None = None
+        self.subscriber_errors = 0
+
+    def latest(self) -> VesselState | None:
+        return self._latest
+
+    def latest_ice(self) -> IceScene | None:
+        return self._latest_ice
+
+    def latest_alarms(self) -> AlarmList | None:
+        return self._latest_alarms
+
+    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
+        with self._subs_lock:
+            self._subs.append(callback)
+
+        def unsubscribe() -> None:
+            with self._subs_lock:
+                if callback in self._subs:
+                    self._subs.remove(callback)
+
+        return unsubscribe
+
+    def _fan_out(self, *messages: Published) -> None:
+        with self._subs_lock:
+            subs = list(self._subs)
+        for cb in subs:
+            for message in messages:
+                try:
+                    cb(message)
+                except Exception:  # noqa: BLE001 - one bad subscriber must not stop the rest
+                    self.subscriber_errors += 1
+
+
+class LocalSource(SourceBase):
     """Run a live simulation in a thread at real time and publish its state.
 
     Parameters
@@ -134,12 +180,8 @@ class LocalSource:
         # Publish on whole ticks so the count per simulated second is exact, not jittery.
         self.publish_every = max(1, round(tick_hz / publish_hz))
         self.ice_every = max(1, round(tick_hz / ice_hz))
+        super().__init__()
         self._lock = threading.Lock()
-        self._subs_lock = threading.Lock()
-        self._subs: list[Subscriber] = []
-        self._latest: VesselState | None = None
-        self._latest_ice: IceScene | None = None
-        self._latest_alarms: AlarmList | None = None
         self._seq = itertools.count(1)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -147,26 +189,6 @@ class LocalSource:
         self.stats = SourceStats()
 
     # ------------------------------------------------------------ protocol
-
-    def latest(self) -> VesselState | None:
-        return self._latest
-
-    def latest_ice(self) -> IceScene | None:
-        return self._latest_ice
-
-    def latest_alarms(self) -> AlarmList | None:
-        return self._latest_alarms
-
-    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
-        with self._subs_lock:
-            self._subs.append(callback)
-
-        def unsubscribe() -> None:
-            with self._subs_lock:
-                if callback in self._subs:
-                    self._subs.remove(callback)
-
-        return unsubscribe
 
     def send(self, command: Command, station_id: str = "") -> Reply:
         seq = next(self._seq)
@@ -278,16 +300,8 @@ class LocalSource:
             self._latest_alarms = alarms
             self.stats.published_alarms += 1
             out.append(alarms)
-        if not out:
-            return
-        with self._subs_lock:
-            subs = list(self._subs)
-        for cb in subs:
-            for msg in out:
-                try:
-                    cb(msg)
-                except Exception:  # noqa: BLE001 - one bad subscriber must not stop the sim
-                    pass
+        if out:
+            self._fan_out(*out)
 
 
 def finite(*values: float) -> bool:
