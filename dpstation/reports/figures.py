@@ -22,16 +22,15 @@ def _col(log: np.ndarray, name: str) -> np.ndarray:
     return log[:, _IDX[name]]
 
 
-def plot_deviations(logs: dict[str, np.ndarray], path: str | Path, title: str) -> Path:
-    """North, east and heading deviation from the reference, one line per strategy."""
+def _three_panels(logs: dict[str, np.ndarray], series, labels: tuple[str, str, str],
+                  path: str | Path, title: str) -> Path:
+    """One panel per DOF, one line per strategy; ``series(log) -> (x, y, psi) arrays``."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
     for name, log in logs.items():
         t = _col(log, "t")
-        axes[0].plot(t, _col(log, "north") - _col(log, "north_d"), label=name, lw=1)
-        axes[1].plot(t, _col(log, "east") - _col(log, "east_d"), label=name, lw=1)
-        dpsi = (_col(log, "psi") - _col(log, "psi_d") + np.pi) % (2 * np.pi) - np.pi
-        axes[2].plot(t, np.degrees(dpsi), label=name, lw=1)
-    for ax, lab in zip(axes, ("x (north) [m]", "y (east) [m]", "psi [deg]"), strict=True):
+        for ax, y in zip(axes, series(log), strict=True):
+            ax.plot(t, y, label=name, lw=1)
+    for ax, lab in zip(axes, labels, strict=True):
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
@@ -42,27 +41,28 @@ def plot_deviations(logs: dict[str, np.ndarray], path: str | Path, title: str) -
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _deviations(log: np.ndarray):
+    dpsi = (_col(log, "psi") - _col(log, "psi_d") + np.pi) % (2 * np.pi) - np.pi
+    return (_col(log, "north") - _col(log, "north_d"), _col(log, "east") - _col(log, "east_d"),
+            np.degrees(dpsi))
+
+
+def _thrust(log: np.ndarray):
+    return _col(log, "tau_x") / 1e3, _col(log, "tau_y") / 1e3, _col(log, "tau_n") / 1e6
+
+
+def plot_deviations(logs: dict[str, np.ndarray], path: str | Path, title: str) -> Path:
+    """North, east and heading deviation from the reference, one line per strategy."""
+    return _three_panels(logs, _deviations, ("x (north) [m]", "y (east) [m]", "psi [deg]"),
+                         path, title)
 
 
 def plot_thrust(logs: dict[str, np.ndarray], path: str | Path, title: str) -> Path:
     """Applied thrust (thruster feedback) per DOF, one line per strategy."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    for name, log in logs.items():
-        t = _col(log, "t")
-        axes[0].plot(t, _col(log, "tau_x") / 1e3, label=name, lw=1)
-        axes[1].plot(t, _col(log, "tau_y") / 1e3, label=name, lw=1)
-        axes[2].plot(t, _col(log, "tau_n") / 1e6, label=name, lw=1)
-    for ax, lab in zip(axes, ("tau_x [kN]", "tau_y [kN]", "tau_N [MN m]"), strict=True):
-        ax.set_ylabel(lab)
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _three_panels(logs, _thrust, ("tau_x [kN]", "tau_y [kN]", "tau_N [MN m]"), path,
+                         title)
 
 
 def plot_wave_filter(logs: dict[str, np.ndarray], baseline: str, path: str | Path,
