@@ -52,11 +52,15 @@ LOG_COLUMNS = (
     "tau_ff_x", "tau_ff_y", "tau_ff_n",
     "tau_p_x", "tau_p_y", "tau_p_n",
     "wf_on", "wf_reason", "omega_hat", "jerk_x", "jerk_y",
+    "thr_bow_tunnel", "thr_bow_azimuth", "thr_aft_tunnel", "thr_port_main", "thr_stbd_main",
+    "thr_failed",
 )
 LOG_UNITS = (
     "s", "m", "m", "rad", "m/s", "m/s", "rad/s", "m", "m", "rad",
     "N", "N", "N m", "N", "N", "N m", "N", "N", "N m", "N", "N", "N m", "N", "N", "N m",
     "1", "1", "rad/s", "m/s^3", "m/s^3",
+    "N", "N", "N", "N", "N",
+    "bitmask",
 )
 NLOG = len(LOG_COLUMNS)
 
@@ -573,6 +577,12 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                 row[27] = omega_hat[0]
                 row[28] = sel[S_JERK]
                 row[29] = sel[S_JERK + 1]
+                failed = 0
+                for q in range(nthr):  # per-thruster feedback; bit q set = thruster q failed
+                    row[30 + q] = thr_force[q]
+                    if thr_mask[q] == 0.0:
+                        failed += 1 << q
+                row[35] = failed
         for j in range(3):
             s.tau_c[i, j] = tau_c[j]
             s.tau_env[i, j] = tau_env[j]
