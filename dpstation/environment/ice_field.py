@@ -77,6 +77,8 @@ class IceFieldConfig:
     restitution : coefficient of restitution of ice contacts [-] (anchors: 0.1).
     friction_ice_hull, friction_ice_ice : Coulomb friction [-] (anchors: 0.05, 0.35).
     load_cap : per-component bound on the hull load [N, N, N m] (anchors).
+    spread_excess : deliver the impulse above ``load_cap`` in later steps (momentum
+        kept, like ice crushing at a bounded force) instead of dropping it.
     substeps : physics substeps per call of :meth:`IceField.step`.
     solver_iterations : pymunk contact solver iterations.
     seed : seed of the field's ``numpy.random.Generator``.
@@ -99,6 +101,7 @@ class IceFieldConfig:
     friction_ice_hull: float = 0.05
     friction_ice_ice: float = 0.35
     load_cap: tuple[float, float, float] = (1.5e6, 1.5e6, 1.0e8)
+    spread_excess: bool = True
     substeps: int = 1
     solver_iterations: int = 10
     seed: int = 0
@@ -274,6 +277,7 @@ class IceField:
         self._contacts = np.zeros((0, 2))
         self._contact_impulses = np.zeros((0, 2))
         self.last_load_uncapped = np.zeros(3)
+        self._backlog = np.zeros(3)  # impulse above the load cap still to deliver [N s]
 
         # Floe registry, one slot per floe body (bodies are never removed).
         self._bodies: list[pymunk.Body] = []
@@ -513,7 +517,15 @@ class IceField:
         raw = np.array([c * f[0] + s * f[1], -s * f[0] + c * f[1], ang / dt])
         self.last_load_uncapped = raw
         cap = np.asarray(cfg.load_cap, dtype=float)
-        return np.clip(raw, -cap, cap)
+        if not cfg.spread_excess:
+            return np.clip(raw, -cap, cap)
+        # A rigid-body contact resolves a collision in one step; ice crushes at a bounded
+        # force instead. The impulse above the cap is delivered in the following steps,
+        # so the load is bounded and the momentum the floe gives the vessel is kept.
+        total = self._backlog + raw * dt
+        out = np.clip(total / dt, -cap, cap)
+        self._backlog = total - out * dt
+        return out
 
     def _record_contacts(self) -> None:
         pts: list[tuple[float, float]] = []
