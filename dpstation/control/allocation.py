@@ -729,8 +729,10 @@ def allocate_reference(
         try:
             if solver != "quadprog":
                 raise ValueError
-            # quadprog: min 1/2 x'Gx - a'x  s.t.  C'x >= b.
-            x = quadprog.solve_qp(Hc, -cc, -Gr.T.copy(), -hr, 0)[0]
+            if nrow == 0:  # nothing to bound (every thruster failed): the plain minimiser
+                x = np.linalg.solve(Hc, -cc)
+            else:  # quadprog: min 1/2 x'Gx - a'x  s.t.  C'x >= b.
+                x = quadprog.solve_qp(Hc, -cc, -Gr.T.copy(), -hr, 0)[0]
         except ValueError:
             res = minimize(
                 lambda x, Hc=Hc, cc=cc: 0.5 * x @ Hc @ x + cc @ x, x0.copy(),

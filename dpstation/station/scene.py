@@ -118,6 +118,8 @@ class Scene:
         self.hull = hull or HullGeometry()
         sc = server.scene
         sc.set_up_direction("-z")
+        # A flat sea needs no shadow maps; they cost most of the frame on software WebGL.
+        sc.configure_default_lights(enabled=True, cast_shadow=False)
         # New browsers start astern of the vessel looking at it (NED up is -z).
         cam = server.initial_camera
         cam.up = (0.0, 0.0, -1.0)
@@ -134,6 +136,9 @@ class Scene:
         self.sea = sc.add_mesh_simple(
             "/sea", np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float) * 3000.0,
             np.array([[0, 1, 2], [0, 2, 3]]), color=SEA, opacity=0.9, side="double",
+            # Toon shading: a flat-coloured sea at a fraction of the per-pixel cost of PBR,
+            # which dominates the frame on software WebGL (docs/performance.md).
+            material="toon3",
             cast_shadow=False, receive_shadow=False,
         )
         self.grid = sc.add_grid(

@@ -23,6 +23,8 @@ ARGS = [
     "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox", "--disable-gpu",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
     "--no-first-run",
+    # Software raster of the DOM competes with WebGL for the two cores.
+    "--disable-gpu-rasterization",
 ]
 
 pytestmark = [
@@ -77,7 +79,7 @@ def page(station) -> Iterator:
     ARTIFACTS.mkdir(exist_ok=True)
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        pg = browser.new_page(viewport={"width": 1400, "height": 900})
+        pg = browser.new_page(viewport={"width": 1100, "height": 700})
         pg.goto(app.url)
         yield pg
         browser.close()
@@ -118,7 +120,6 @@ def test_page_loads_with_scene(page, station) -> None:
 
 def test_setpoint_through_gui_moves_vessel(page, station) -> None:
     _, source = station
-    n0 = source.latest().eta[0]
     # A whole number (the input rounds to its step), and small enough that the vessel stays
     # inside the warning circle while it follows the reference model.
     target = 4.0
@@ -132,10 +133,13 @@ def test_setpoint_through_gui_moves_vessel(page, station) -> None:
     assert source.latest().setpoint[0] == pytest.approx(0.0, abs=1e-9)
     _click(page, "Confirm")
     _wait(lambda: abs(source.latest().setpoint[0] - target) < 1e-6, 5, "setpoint applied")
-    t0 = source.latest().t
-    _wait(lambda: source.latest().eta[0] > n0 + 1.0, 40,
-          f"vessel moving north (t {t0:.1f} s -> now; stats {source.stats})")
-    assert source.latest().t > t0
+    # The ice field pushes the vessel about, so "moving" means: simulated time goes on and
+    # the vessel ends up near the new setpoint, clearly north of where it was.
+    t0, n0 = source.latest().t, source.latest().eta[0]
+    _wait(lambda: source.latest().t > t0 + 20.0 and source.latest().eta[0] > target - 1.5,
+          60, f"vessel near north {target} (from {n0:.2f} m at t {t0:.1f} s; "
+              f"stats {source.stats})")
+    assert source.latest().eta[0] > n0 + 1.0 or n0 > target - 1.5
     page.get_by_text("SetSetpoint").first.wait_for(timeout=5_000)
     page.screenshot(path=str(ARTIFACTS / "station_setpoint.png"))
 

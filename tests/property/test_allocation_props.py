@@ -124,3 +124,15 @@ def test_numba_matches_quadprog_objective(tau_n, ang, dt, mask) -> None:
     r = AL_MOD.allocate(tau, angle_prev=ang, mask=mask, dt=dt)
     _, j_ref = allocate_reference(tau, ang, mask, dt, P_MOD, solver="quadprog")
     assert r.objective == pytest.approx(j_ref, rel=1e-7, abs=1e-9)
+
+
+def test_every_thruster_failed_gives_zero_thrust_and_full_slack() -> None:
+    """Hypothesis once found this corner (empty constraint set crashed the oracle)."""
+    tau = np.array([1.0, -0.5, 0.3]) * P.tau_scale
+    mask = np.zeros(NT)
+    r = AL_MOD.allocate(tau, angle_prev=np.zeros(NT), mask=mask, dt=0.1)
+    assert np.all(r.force == 0.0)
+    # All of tau is slack: the objective is the weighted slack norm of tau itself.
+    f_ref, j_ref = allocate_reference(tau, np.zeros(NT), mask, 0.1, P_MOD, solver="quadprog")
+    assert np.allclose(f_ref, 0.0, atol=1e-6 * TF)
+    assert r.objective == pytest.approx(j_ref, rel=1e-7, abs=1e-9)

@@ -10,7 +10,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from dpstation.control.pid import chapter7_gains, lyapunov_1dof, pid_force
+from dpstation.control.pid import chapter7_gains, pid_force
 from dpstation.model.vessel import D_THESIS, M_THESIS
 
 GAINS = chapter7_gains(M_THESIS, D_THESIS, wn=0.1, zeta=1.5, ki_wn=0.0, gamma_p=0.2,
@@ -53,7 +53,8 @@ def test_lyapunov_never_increases_and_state_converges(dof, e0, nu0, cubic_dampin
     sol = solve_ivp(rhs, (0.0, 600.0), [e0, nu0], t_eval=t, method="LSODA", rtol=1e-10,
                     atol=1e-12)
     assert sol.success
-    v = lyapunov_1dof(m, kp, kp3, sol.y[0], sol.y[1])
+    e, nu = sol.y[0], sol.y[1]
+    v = 0.5 * m * nu**2 + 0.5 * kp * e**2 + 0.25 * kp3 * e**4  # (4.14), expanded here
     dv = np.diff(v)
     # never increasing, to the integrator's tolerance relative to the initial energy
     assert np.all(dv <= 1e-8 * max(v[0], 1e-12)), dv.max()

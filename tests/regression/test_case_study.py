@@ -17,6 +17,30 @@ def test_aff_has_lower_ise_than_pid_in_every_dof(case):
     assert (r.ise[aff] < r.ise[pid]).all(), (r.ise[aff], r.ise[pid])
 
 
+@pytest.mark.parametrize("case", ["case1_sideways", "case2_headon", "case3_varying_ice",
+                                  "case4_varying_ice_selective", "case5_predictive"])
+def test_table_7_1_1_pattern(case):
+    # Section 7.1.7.1: every AFF strategy cuts the ISE in all DOFs "to only a couple percent
+    # of the PID ISE" (the table's largest AFF ratio is 0.287) while "the applied thrust was
+    # increased in every case" (every ISO ratio of the table is above 1).
+    from dpstation.reports.thesis_values import TABLE_7_1_1
+
+    scn = load_scenario(SCENARIOS / f"{case}.toml")
+    r = simulate(rows_for(scn))
+    names = r.names()
+    pid = names.index("PID")
+    largest = max(max(v[:3]) for rows in TABLE_7_1_1.values() for k, v in rows.items()
+                  if k in ("AFF", "AFF w/ error"))
+    for name in ("AFF", "AFF w/ error"):
+        if name in names:
+            i = names.index(name)
+            assert (r.ise[i] / r.ise[pid] < largest).all()
+            iso = r.iso[i] / r.iso[pid]
+            if case == "case5_predictive" and name == "AFF":
+                iso = iso[[0, 2]]  # sway 0.99: the one known exception (docs/validation.md)
+            assert (iso > 1.0).all()
+
+
 def test_aff_is_robust_to_model_error_case4():
     # Section 7.1.5: "the uncertain AFF performs almost as well as the certain AFF"
     scn = load_scenario(SCENARIOS / "case4_varying_ice_selective.toml")

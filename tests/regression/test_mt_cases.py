@@ -19,19 +19,32 @@ def test_aff_beats_pid_with_allocation_on(case):
     assert (r.ise[aff] < r.ise[pid]).all(), (r.ise[aff], r.ise[pid])
 
 
-def test_failed_thruster_gets_no_thrust_and_position_is_kept():
+def test_failed_thruster_gets_no_thrust_and_allocation_redistributes():
     fail = 'actuator.failures=[{thruster="bow_azimuth", time=150.0}]'
-    scn = load_scenario(SCENARIOS / "mt_case1_sideways.toml", ["duration=300", fail])
-    rows = [r for r in rows_for(scn) if r.strategy.name == "AFF"]
-    r = simulate(rows, log=True)
-    s = r.final_state
-    # the log marks the failure (bit 1 = bow_azimuth) from 150 s on, and its thrust is zero
     from dpstation.sim.kernel import LOG_COLUMNS
 
-    log = r.log[0]
-    t, failed = log[:, 0], log[:, LOG_COLUMNS.index("thr_failed")]
-    assert (failed[t < 150.0] == 0).all() and (failed[t > 150.1] == 2).all()
-    assert (log[t > 150.1, LOG_COLUMNS.index("thr_bow_azimuth")] == 0.0).all()
+    def run(overrides):
+        scn = load_scenario(SCENARIOS / "mt_case1_sideways.toml", ["duration=300", *overrides])
+        rows = [r for r in rows_for(scn) if r.strategy.name == "AFF"]
+        return simulate(rows, log=True)
+
+    intact, failed = run([]), run([fail])
+    s = failed.final_state
     assert s.thr_mask[0, 1] == 0.0 and s.thr_force[0, 1] == 0.0
     assert np.all(s.thr_mask[0, [0, 2, 3, 4]] == 1.0)
-    assert r.max_pos_error[0] < 5.0
+    # the log marks the failure (bit 1 = bow_azimuth) from 150 s on, and its thrust is zero
+    log = failed.log[0]
+    t, bits = log[:, 0], log[:, LOG_COLUMNS.index("thr_failed")]
+    assert (bits[t < 150.0] == 0).all() and (bits[t > 150.1] == 2).all()
+    col = LOG_COLUMNS.index("thr_bow_azimuth")
+    assert (log[t > 150.1, col] == 0.0).all()
+    # the others take over at once: the bow tunnel (the other bow sway thruster) pushes
+    # harder than in the intact run, and the sway load stays held
+    tunnel = LOG_COLUMNS.index("thr_bow_tunnel")
+    after = (t > 151.0) & (t < 200.0)
+    assert (np.abs(log[after, tunnel]).mean()
+            > 1.2 * np.abs(intact.log[0][after, tunnel]).mean())
+    # losing a thruster after the impact has settled moves the vessel less than the
+    # impact itself did
+    dev = np.hypot(log[:, 1], log[:, 2])
+    assert dev[t > 150.0].max() < intact.max_pos_error[0]

@@ -23,15 +23,20 @@ def waves_only():
     return _ratios("ch6_waves_only.toml")
 
 
-@pytest.mark.parametrize("name", ["selective pre", "selective post", "pre-controller",
-                                  "post-controller"])
-def test_waves_only_filter_cuts_thrust_and_costs_less_ise_than_the_thesis(waves_only, name):
+@pytest.mark.parametrize(("name", "row"), [("selective pre", "pre-controller"),
+                                           ("selective post", "post-controller"),
+                                           ("pre-controller", "pre-controller"),
+                                           ("post-controller", "post-controller")])
+def test_waves_only_filter_trades_position_for_thrust_as_table_6_2_1(waves_only, name, row):
     ise, iso, diverged, _ = waves_only[name]
     assert not diverged
-    assert (iso[:2] < 0.5).all()  # surge and sway thrust ISO at least halved
-    thesis_ise = np.array(CHAPTER6_TABLES["ch6_waves"]["pre-controller"][:3])
-    assert (ise > 1.0).all()  # the phase lag costs some position (Section 6.2.2.1)
-    assert (ise < thesis_ise).all()
+    thesis = np.array(CHAPTER6_TABLES["ch6_waves"][row])
+    # Section 6.2.2.1: ISE up (phase lag), surge and sway ISO down to about a third
+    assert (ise > 1.0).all()
+    assert (iso[:2] < 0.5).all()
+    # within 30 % of Table 6.2.1 for ISE and surge/sway ISO (docs/validation.md)
+    np.testing.assert_allclose(ise, thesis[:3], rtol=0.3)
+    np.testing.assert_allclose(iso[:2], thesis[4:6], rtol=0.3)
 
 
 def test_waves_only_selective_filter_never_switches_off(waves_only):
@@ -58,7 +63,13 @@ def test_selective_switch_follows_algorithm_6_2_under_ice():
     assert on[i_on + 1] == 0 and reason[i_on + 1] == 2
     # ... and back on t_settle = 100 s after the last crossing, not before
     back = t[(t > 150.0) & (on == 1)][0]
-    assert back >= 250.0
+    # Algorithm 6.2: on again t_settle = 100 s after the last jerk-limit crossing (the jerk
+    # is logged; the log's 0.5 s sampling may miss a crossing between two samples, so the
+    # last logged crossing bounds the true one from below)
+    jerk = np.maximum(np.abs(log[:, 28]), np.abs(log[:, 29]))
+    crossed = t[(t < back) & (jerk > 0.8)]
+    assert crossed.size and 150.0 <= crossed[-1]
+    assert crossed[-1] + 100.0 <= back <= crossed[-1] + 100.0 + 0.5 + 1e-9
 
 
 def test_extreme_ice_selective_stays_bounded_non_selective_is_worse():

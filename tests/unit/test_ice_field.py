@@ -206,4 +206,6 @@ def test_load_cap_respected():
     cap = np.array(f.cfg.load_cap)
     assert np.all(np.abs(loads) <= cap)
     assert np.isclose(np.abs(loads[:, 1]).max(), cap[1])  # the cap was active
-    assert np.abs(f.last_load_uncapped).max() >= 0.0
+    # ... and the impulse above it was not dropped: the capped load lasts longer than one
+    # step, carrying on the momentum the rigid contact delivered at once
+    assert np.sum(np.isclose(np.abs(loads[:, 1]), cap[1])) >= 2

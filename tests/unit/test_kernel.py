@@ -98,3 +98,25 @@ def test_divergence_is_flagged_not_raised():
     r = simulate(rows_for(scn))
     assert r.diverged[0]
     assert r.max_pos_error[0] > 200.0
+
+
+def test_aff_term_is_the_delayed_disturbance():
+    # (4.2)/(4.4): with exact M, D the feedforward is w(t - delta). In the IMU form (7.1)
+    # the surge and sway rows are exact (M is diagonal); the yaw row lacks M33 r_dot.
+    scn = _scenario(
+        duration=300.0,
+        waves={"enabled": True},
+        ice={"varying": {"enabled": True, "gain": [2e5, 2e5, 4e7], "offset": [-3e5, 4e5, 1e7],
+                         "t_on": 50.0, "t_off": 250.0}},
+        strategies=[{"name": "AFF", "aff": {"enabled": True, "delay": 0.1}}],
+        baseline="AFF",
+    )
+    r = simulate(rows_for(scn), log=True)
+    log = r.log[0]
+    w = log[:, 16:19]  # environment load at each sample (the true disturbance)
+    ff = log[:, 19:22]  # the AFF term at each sample
+    lag = 2  # delta = 0.1 s at dt = 0.05 s
+    scale = np.abs(w[:, :2]).max()
+    np.testing.assert_allclose(ff[lag:, :2], w[:-lag, :2], atol=1e-9 * scale)
+    # yaw: w_N - M33 r_dot, the missing yaw-acceleration term, not w_N
+    assert np.abs(ff[lag:, 2] - w[:-lag, 2]).max() > 1e-3 * np.abs(w[:, 2]).max()

@@ -97,6 +97,9 @@ def test_injected_impact_with_predictive_pulse(live):
     assert live.handle(m.SetPredictive(enabled=True)).accepted
     assert live.handle(m.InjectImpact(force=4e5, x=40, y=9, angle_deg=80, duration=30)).accepted
     t_hit = live.params.ice_t[0]
+    # the injected load is the Case 1 vector the thesis prints (Section 7.1.2)
+    for ours, printed in zip(live.params.ice_tau[0], (-6.9e4, -3.9e5, -1.5e7), strict=True):
+        assert abs(ours - printed) <= 10.0 ** (np.floor(np.log10(abs(printed))) - 1)
     assert live.params.pred_t0[0] == pytest.approx(t_hit - 2.5)
     np.testing.assert_allclose(live.params.pred_tau[0], -2.25 * live.params.ice_tau[0])
     live.step(int(2.0 / live.dt))

@@ -60,7 +60,8 @@ ICE_FAILS: set[tuple[float, float]] = {
 
 def _grid(fails):
     return [
-        pytest.param(w0, hs, marks=pytest.mark.xfail(strict=True, reason="docs/wave_filter.md"))
+        pytest.param(w0, hs, marks=pytest.mark.xfail(strict=True, raises=AssertionError,
+                                                    reason="docs/wave_filter.md"))
         if (w0, hs) in fails else (w0, hs)
         for w0 in W0S for hs in HSS
     ]
