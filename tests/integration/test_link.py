@@ -166,7 +166,8 @@ def test_two_stations_authority_and_refusals(stations: Callable[[str], ZenohSour
     assert not r.accepted and "finite" in r.reason
     r = a.send(m.SetWaves(hs=99.0, w0=1.0))
     assert not r.accepted and "outside" in r.reason
-    assert b.latest().setpoint[:2] == [4.0, -2.0]
+    # a state published after the refusals still has the old setpoint
+    assert next_state(b, b.latest().seq).setpoint[:2] == [4.0, -2.0]
 
     # explicit hand-over keeps the setpoint
     assert b.send(m.TakeCommand()).accepted
@@ -200,7 +201,9 @@ def test_late_joiner_gets_the_picture_at_once(stations: Callable[[str], ZenohSou
     assert a.send(m.InjectImpact(force=1e5, x=10.0, y=0.0, angle_deg=90.0)).accepted
     assert wait_for(lambda: any(al.source == "ice" and al.active
                                 for al in a.latest_alarms().alarms), 5.0)
-    time.sleep(1.0)  # let the CC's trend history grow past one sample
+    # let the CC's trend history (2 Hz by default) grow past one sample: 1.5 s of sim time
+    t_inject = a.latest().t
+    assert wait_for(lambda: a.latest().t >= t_inject + 1.5, 10.0)
     late = station(cc, "osLate")  # no waiting: the constructor fetched the picture
     try:
         assert late.latest() is not None and late.latest().in_command == "osL"
@@ -421,11 +424,11 @@ def test_station_refuses_cc_of_another_schema() -> None:
         assert wait_for(src.cc_present, 10.0)
         future = {"type": "state", "schema_major": 2, "seq": 1, "vessel_id": "dpx",
                   "t": 0.0, "something_new": [1, 2]}
-        for _ in range(30):
+        def refused_after_put() -> bool:  # keep publishing until the station has seen one
             fake.put(keys.state, msgspec.msgpack.encode(future))
-            time.sleep(0.02)
-            if src.refused:
-                break
+            return bool(src.refused)
+
+        assert wait_for(refused_after_put, 10.0)
         assert "schema version 2" in src.refused
         assert not src.connected()
         r = src.send(m.HoldPosition())
