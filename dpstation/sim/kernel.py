@@ -131,6 +131,8 @@ class Params(NamedTuple):
     phi_v: np.ndarray  # (n, 3, 3) exact transition of nu alone (allocation mode)
     gam_v: np.ndarray  # (n, 3, 3) input matrix of tau + tau_env on nu (allocation mode)
     div_limit: np.ndarray  # (n,) position error [m] beyond which a run is flagged diverged
+    sens_on: np.ndarray  # (n,) 1 = measurement noise on
+    sens_std: np.ndarray  # (n, 9) noise std of [eta(3), nu(3), nu_dot(3)]
 
 
 class State(NamedTuple):
@@ -146,7 +148,8 @@ class State(NamedTuple):
     a_d: np.ndarray  # (n, 3) reference-model acceleration (NED)
     wave_x: np.ndarray  # (n, 3, 2)
     icev_x: np.ndarray  # (n, 3, 2)
-    rng: np.ndarray  # (n,) uint64 SplitMix64 state
+    rng: np.ndarray  # (n,) uint64 SplitMix64 state (environment)
+    rng_sens: np.ndarray  # (n,) uint64 SplitMix64 state (sensor noise)
     buf: np.ndarray  # (n, L, 9) delay line [a(3), nu(3), tau(3)]
     afb_z: np.ndarray  # (n, 3, 2)
     iso_z: np.ndarray  # (n, 3, 2)
@@ -377,6 +380,10 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     sign_new = np.zeros(nthr)
     dwell_new = np.zeros(nthr)
     tau_thr = np.zeros(3)
+    eta_m = np.zeros(3)  # what the controller sees: measured eta, nu and IMU nu_dot
+    nu_m = np.zeros(3)
+    acc_m = np.zeros(3)
+    sens_on, sens_std = p.sens_on[i] != 0.0, p.sens_std[i]
     act_alloc, thr_fail_t = p.act_alloc[i], p.thr_fail_t[i]
     phi_v, gam_v = p.phi_v[i], p.gam_v[i]
     f_ext, thr_force, thr_angle = s.f_ext[i], s.thr_force[i], s.thr_angle[i]
@@ -420,12 +427,17 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     ise, iso, w_hat, omega_hat = s.ise[i], s.iso[i], s.w_hat[i], s.omega_hat[i]
     trk, sel = s.trk[i], s.sel[i]
     rs = s.rng[i]
+    rsn = s.rng_sens[i]
     last_psi_d = np.nan
     cd = 1.0
     sd = 0.0
+    # ring indices of the delay line (write at k, read at k - delay), advanced without an
+    # integer division per step
+    w_slot = k0 % nbuf
+    r_slot = (k0 - delay) % nbuf
+    if s.diverged[i] != 0:
+        nsteps = 0
     for kk in range(nsteps):
-        if s.diverged[i] != 0:
-            break
         k = k0 + kk
         t = k * dt
         # 1. environment load
@@ -447,10 +459,27 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             x6[j] = tau[j] + tau_env[j] - (d[j, 0] * nu[0] + d[j, 1] * nu[1] + d[j, 2] * nu[2])
         for j in range(3):
             nudot[j] = m_inv[j, 0] * x6[0] + m_inv[j, 1] * x6[1] + m_inv[j, 2] * x6[2]
-        slot = buf[k % nbuf]
+        # sensors: white measurement noise on eta, nu and the IMU (perfect when off)
+        if sens_on:
+            for j in range(3):
+                rsn, n1, n2 = normal_pair(rsn)
+                eta_m[j] = eta[j] + sens_std[j] * n1
+                nu_m[j] = nu[j] + sens_std[3 + j] * n2
+            rsn, n1, n2 = normal_pair(rsn)
+            acc_m[0] = nudot[0] + sens_std[6] * n1
+            acc_m[1] = nudot[1] + sens_std[7] * n2
+            rsn, n1, n2 = normal_pair(rsn)
+            acc_m[2] = nudot[2] + sens_std[8] * n1
+            eta_m[2] = wrap_small(eta_m[2])
+        else:
+            for j in range(3):
+                eta_m[j] = eta[j]
+                nu_m[j] = nu[j]
+                acc_m[j] = nudot[j]
+        slot = buf[w_slot]
         for j in range(3):
-            slot[j] = nudot[j]
-            slot[3 + j] = nu[j]
+            slot[j] = acc_m[j]
+            slot[3 + j] = nu_m[j]
             slot[6 + j] = tau[j]
         # 3. reference model
         _reference_step(ref_order, ref_t, ref_w, ref_zeta, ref_vmax, ref_amax, eta_r, eta_d,
@@ -464,29 +493,38 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             last_psi_d = psi_d
         cp = np.cos(psi)
         sp = np.sin(psi)
-        dn = eta[0] - eta_d[0]
-        de = eta[1] - eta_d[1]
+        # true deviations (metrics) and measured ones (controller)
+        en = eta[0] - eta_d[0]
+        ee = eta[1] - eta_d[1]
+        psi_et = wrap_small(psi - psi_d)
+        if sens_on:
+            dn = eta_m[0] - eta_d[0]
+            de = eta_m[1] - eta_d[1]
+            psi_e = wrap_small(eta_m[2] - psi_d)
+            cpm = np.cos(eta_m[2])
+            spm = np.sin(eta_m[2])
+        else:
+            dn, de, psi_e, cpm, spm = en, ee, psi_et, cp, sp
         e[0] = cd * dn + sd * de
         e[1] = -sd * dn + cd * de
-        psi_e = wrap_small(psi - psi_d)
         e[2] = psi_e
-        nu_t[0] = nu[0] - (cp * v_d[0] + sp * v_d[1])
-        nu_t[1] = nu[1] - (-sp * v_d[0] + cp * v_d[1])
-        nu_t[2] = nu[2] - v_d[2]
+        nu_t[0] = nu_m[0] - (cpm * v_d[0] + spm * v_d[1])
+        nu_t[1] = nu_m[1] - (-spm * v_d[0] + cpm * v_d[1])
+        nu_t[2] = nu_m[2] - v_d[2]
         # disturbance estimate w_hat = M a + D nu - tau (4.2), the tracker's preferred input
         for j in range(3):
-            w_hat[j] = (mm[j, 0] * nudot[0] + mm[j, 1] * nudot[1] + mm[j, 2] * nudot[2]
-                        + d[j, 0] * nu[0] + d[j, 1] * nu[1] + d[j, 2] * nu[2] - tau[j])
+            w_hat[j] = (mm[j, 0] * acc_m[0] + mm[j, 1] * acc_m[1] + mm[j, 2] * acc_m[2]
+                        + d[j, 0] * nu_m[0] + d[j, 1] * nu_m[1] + d[j, 2] * nu_m[2] - tau[j])
         # wave filter (Chapter 6): tracker (Alg. 6.1), switch (Alg. 6.2), notch (6.6)
         on = 0.0
         if wf_enabled != 0:
             for j in range(3):
                 sel_in = wf_track_input[j]
-                xin = (1.0 - sel_in) * eta[j] + sel_in * w_hat[j]
+                xin = (1.0 - sel_in) * eta_m[j] + sel_in * w_hat[j]
                 if j == 2 and sel_in == 0.0:
                     xin = psi_e  # heading deviation: no wrap jump
                 omega_hat[j] = tracker_step(trk[j], trk_cfg, xin, t, dt)
-            sw = selective_step(sel, sel_cfg, nudot[:2], tau, t, dt)
+            sw = selective_step(sel, sel_cfg, acc_m[:2], tau, t, dt)
             if wf_selective != 0:
                 on = sw
                 s.wf_reason[i] = selective_reason(sel)
@@ -508,7 +546,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         s.wf_on[i] = on
         pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, tau_pid)
         # AFF (4.2)/(7.1) from the delayed IMU sample
-        dslot = buf[(k - delay) % nbuf]
+        dslot = buf[r_slot]
+        w_slot = w_slot + 1 if w_slot + 1 < nbuf else 0
+        r_slot = r_slot + 1 if r_slot + 1 < nbuf else 0
         for j in range(3):
             a_in[j] = dslot[j]
             v_in[j] = dslot[3 + j]
@@ -531,7 +571,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         # acceleration feedback (Chapter 3), h_m(s) then K_m
         if afb_on:
             for j in range(3):
-                a_f[j] = biquad_step(afb_c, afb_z[j], nudot[j])
+                a_f[j] = biquad_step(afb_c, afb_z[j], acc_m[j])
         # predictive pulse (5.9)
         on_p = 1.0 if (pred_t0 <= t < pred_t1) else 0.0
         for j in range(3):
@@ -546,11 +586,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     yf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[6 + j], tau_c[j])
                     tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
         # 5. metrics (Section 7.1.7) on the state at t_k
-        en = dn
-        ee = de
         ise[0] += en * en * dt
         ise[1] += ee * ee * dt
-        ise[2] += psi_e * psi_e * dt
+        ise[2] += psi_et * psi_et * dt
         for j in range(3):
             hp = biquad_step(iso_c, iso_z[j], tau[j])
             iso[j] += hp * hp * dt
@@ -660,4 +698,6 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         # divergence guard: flag, keep the numbers, stop this row
         if not (np.isfinite(eta[0]) and np.isfinite(eta[1])) or pos > div_limit:
             s.diverged[i] = 1
+            break
     s.rng[i] = rs
+    s.rng_sens[i] = rsn

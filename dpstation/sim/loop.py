@@ -156,7 +156,11 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
     for fl in s.actuator.failures:
         k = THRUSTER_NAMES.index(fl.thruster)
         fail_t[k] = min(fail_t[k], fl.time)
+    sn = s.sensors
+    sens_std = np.array([*sn.position_noise, sn.heading_noise_deg * DEG, *sn.velocity_noise,
+                         *sn.acceleration_noise]) if sn.enabled else np.zeros(9)
     return dict(
+        sens_on=np.array(1.0 if np.any(sens_std > 0.0) else 0.0), sens_std=sens_std,
         phi=phi, gam=gam, m_inv=np.linalg.inv(m), d=d,
         tau_max=np.array(s.actuator.tau_max), tau_min=np.array(s.actuator.tau_min),
         kp=g.kp, kd=g.kd, ki=g.ki, kp3=g.kp3, kd3=g.kd3,
@@ -208,9 +212,14 @@ def build_params(rows: Sequence[Row]) -> kernel.Params:
     })
 
 
-def seed_state(seed: int) -> np.uint64:
-    """The kernel's per-row RNG state, derived from a numpy SeedSequence."""
-    return np.random.SeedSequence(seed).generate_state(1, dtype=np.uint64)[0]
+def seed_state(seed: int, stream: int = 0) -> np.uint64:
+    """The kernel's per-row RNG state, derived from a numpy SeedSequence.
+
+    ``stream`` 0 drives the environment (waves, varying ice), 1 the sensor noise.
+    """
+    ss = np.random.SeedSequence(seed) if stream == 0 else np.random.SeedSequence(
+        seed, spawn_key=(stream,))
+    return ss.generate_state(1, dtype=np.uint64)[0]
 
 
 def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
@@ -225,6 +234,7 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
         eta=z3(), nu=z3(), tau=z3(), z=z3(), eta_r=eta_r, eta_d=z3(), v_d=z3(), a_d=z3(),
         wave_x=np.zeros((n, 3, 2)), icev_x=np.zeros((n, 3, 2)),
         rng=np.array([seed_state(r.seed) for r in rows], dtype=np.uint64),
+        rng_sens=np.array([seed_state(r.seed, 1) for r in rows], dtype=np.uint64),
         buf=np.zeros((n, nbuf, 9)), afb_z=np.zeros((n, 3, 2)), iso_z=np.zeros((n, 3, 2)),
         ise=z3(), iso=z3(), max_pos=np.zeros(n), diverged=np.zeros(n, dtype=np.int64),
         tau_c=z3(), tau_env=z3(), tau_ff=z3(),

@@ -123,6 +123,23 @@ class ReferenceSpec:
 
 
 @dataclass(frozen=True)
+class SensorsSpec:
+    """Measurement noise on what the controller sees (default: perfect, as the thesis).
+
+    White Gaussian noise per control step, drawn from a stream of its own so that turning
+    it on leaves the wave and ice realisations unchanged. The measurement delay of the
+    acceleration feedforward is ``aff.delay`` (delta of (4.2)).
+    """
+
+    enabled: bool = _f(False)
+    position_noise: Vec2 = _f((0.0, 0.0), ge=0, doc="std of north, east [m]")
+    heading_noise_deg: float = _f(0.0, ge=0, doc="std of the heading [deg]")
+    velocity_noise: Vec3 = _f((0.0, 0.0, 0.0), ge=0, doc="std of u, v, r [m/s, m/s, rad/s]")
+    acceleration_noise: Vec3 = _f((0.0, 0.0, 0.0), ge=0,
+                                  doc="std of the IMU's u', v', r' [m/s^2, m/s^2, rad/s^2]")
+
+
+@dataclass(frozen=True)
 class MetricsSpec:
     iso_highpass: float = _f(0.3, gt=0, doc="cut-off of the ISO high-pass [rad/s]")
     divergence_limit: float = _f(1000.0, gt=0, doc="position error that flags divergence [m]")
@@ -220,6 +237,7 @@ class Scenario:
     sine: SineSpec = _f(SineSpec())
     reference: ReferenceSpec = _f(ReferenceSpec())
     metrics: MetricsSpec = _f(MetricsSpec())
+    sensors: SensorsSpec = _f(SensorsSpec())
     wave_filter: WaveFilterSpec = _f(WaveFilterSpec())
     strategies: tuple[StrategySpec, ...] = _f(())
     baseline: str = _f("PID", doc="strategy the ratio tables divide by")
