@@ -7,11 +7,21 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
 import numba as nb
 import numpy as np
 
-from dpstation.control.allocation import allocate_batch_nb, allocate_nb, make_alloc_params
+from dpstation.control.allocation import (
+    allocate_batch_nb,
+    allocate_nb,
+    allocate_pinv_nb,
+    make_alloc_params,
+)
+from dpstation.sim.loop import Row, simulate
+from dpstation.sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @nb.njit(cache=True)
@@ -23,6 +33,27 @@ def _loop(tau, f_prev, angle_prev, mask, dt, p, out):
         for j in range(out.shape[0]):
             f_prev[j] = out[j]
     return acc
+
+
+@nb.njit(cache=True)
+def _loop_pinv(tau, mask, p, out):
+    acc = 0.0
+    for k in range(tau.shape[0]):
+        allocate_pinv_nb(tau[k], mask, p.pinv, p.kind, p.var0, p.f_min, p.f_max, out)
+        acc += out[0]
+    return acc
+
+
+def closed_loop(allocation: str, n: int, duration: float) -> float:
+    """Simulated s per wall s of a batch of ``n`` AFF rows of mt_case1 (thrusters)."""
+    scn = load_scenario(ROOT / "scenarios" / "mt_case1_sideways.toml",
+                        [f"actuator.allocation={allocation}", f"duration={duration}"])
+    aff = next(s for s in scn.strategies if s.name == "AFF")
+    simulate([Row(scn, aff, 0)])  # compile / load the cache
+    rows = [Row(scn, aff, seed) for seed in range(n)]
+    t0 = time.perf_counter()
+    simulate(rows)
+    return n * duration / (time.perf_counter() - t0)
 
 
 def main() -> None:
@@ -57,6 +88,16 @@ def main() -> None:
     print(f"allocate_batch_nb, {nb_} vessels, {nb.get_num_threads()} threads "
           f"({os.cpu_count()} cpus): {nb_ / dt_b:.0f} allocations/s "
           f"({dt_b / nb_ * 1e6:.1f} us each)")
+    _loop_pinv(tau[:10], mask, p, out)
+    t0 = time.perf_counter()
+    _loop_pinv(tau, mask, p, out)
+    print(f"allocate_pinv_nb, one vessel: {(time.perf_counter() - t0) / n * 1e9:.0f} ns "
+          "per allocation")
+    # The closed loop with per-thruster dynamics, one core (NUMBA_NUM_THREADS=1).
+    print(f"closed loop, QP, batch of 4 x 100 s: {closed_loop('qp', 4, 100.0):,.0f} "
+          "simulated s per wall s")
+    print(f"closed loop, pinv, batch of 1024 x 700 s: {closed_loop('pinv', 1024, 700.0):,.0f} "
+          "simulated s per wall s")
 
 
 if __name__ == "__main__":

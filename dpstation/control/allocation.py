@@ -119,6 +119,8 @@ class AllocParams(NamedTuple):
     poly_r: float
     mode_cost: float
     max_iter: int
+    pinv: np.ndarray  # (2**n_thr, m, 3) fast allocation maps, see make_pinv_table
+
 
 
 def make_alloc_params(
@@ -165,7 +167,70 @@ def make_alloc_params(
         tau_scale=np.maximum(tmax, -tmin),
         poly_c=np.cos(th_k), poly_s=np.sin(th_k), poly_r=float(np.cos(np.pi / P)),
         mode_cost=float(wt.mode_cost), max_iter=int(wt.max_iter),
+        pinv=make_pinv_table(a.kind, var0, B, w, f_scale),
     )
+
+
+def make_pinv_table(kind: np.ndarray, var0: np.ndarray, B: np.ndarray, w: np.ndarray,
+                    f_scale: np.ndarray) -> np.ndarray:
+    """Weighted least-norm maps ``tau -> f`` of the fast allocation, one per failure set.
+
+    For the healthy set coded by ``code`` (bit ``i`` set = thruster ``i`` healthy) the
+    map is the solution of ``min_f sum_j (w_j / s_j^2) f_j^2  s.t.  B f = tau`` over the
+    tunnels' ``Fy``, the azimuths' ``(Fx, Fy)`` and the mains' ``Fx`` (rudders held at
+    zero): ``f = W^-1/2 (B W^-1/2)^+ tau`` (Fossen 2011, Section 12.3.2, with the
+    Moore-Penrose inverse so a set that cannot span all three DOFs still gives the
+    least-squares demand).  Returns ``(2**n_thr, m, 3)``.
+    """
+    nt, m = kind.shape[0], B.shape[1]
+    table = np.zeros((1 << nt, m, 3))
+    for code in range(1 << nt):
+        use = np.zeros(m, dtype=bool)
+        for i in range(nt):
+            if (code >> i) & 1:
+                use[var0[i]] = True
+                if kind[i] == KIND_AZIMUTH:
+                    use[var0[i] + 1] = True
+        if not use.any():
+            continue
+        w_half = f_scale[use] / np.sqrt(w[use])  # W^-1/2
+        table[code][use] = w_half[:, None] * np.linalg.pinv(B[:, use] * w_half[None, :])
+    return table
+
+
+@nb.njit(cache=True, inline="always")
+def allocate_pinv_nb(tau_c, mask, pinv, kind, var0, f_min, f_max, f_out):
+    """Fast allocation: the weighted least-norm map of :func:`make_pinv_table`, then each
+    thruster clipped to its thrust bounds (azimuth: scaled into ``|F| <= f_max``).
+
+    Exact (``B f = tau_c``) while no bound is hit; beyond that the clipped thrusters
+    give what they can and nothing redistributes (the QP of :func:`allocate_nb` does).
+    Azimuth slew and propeller reversal come from the thruster dynamics downstream.
+    The arrays are those of :class:`AllocParams` (``p.pinv, p.kind, p.var0, p.f_min,
+    p.f_max``), passed one by one: a call with the whole tuple costs more than the
+    allocation itself. The batch path for sweeps (docs/allocation.md).
+    """
+    nt = kind.shape[0]
+    code = 0
+    for i in range(nt):
+        if mask[i] != 0.0:
+            code |= 1 << i
+    for v in range(f_out.shape[0]):
+        f_out[v] = (pinv[code, v, 0] * tau_c[0] + pinv[code, v, 1] * tau_c[1]
+                    + pinv[code, v, 2] * tau_c[2])
+    for i in range(nt):
+        v = var0[i]
+        k = kind[i]
+        if k == KIND_AZIMUTH:
+            F = np.sqrt(f_out[v] * f_out[v] + f_out[v + 1] * f_out[v + 1])
+            if F > f_max[i]:
+                g = f_max[i] / F
+                f_out[v] *= g
+                f_out[v + 1] *= g
+        else:
+            f_out[v] = min(max(f_out[v], f_min[i]), f_max[i])
+            if k == KIND_MAIN:
+                f_out[v + 1] = 0.0
 
 
 # --------------------------------------------------------------------------- linear algebra
@@ -561,7 +626,7 @@ def allocate_batch_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
     return obj
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def extended_to_demand_nb(f, angle_prev, mask, dt, p, force_out, angle_out):
     """Thruster demands (thrust [N], angle [rad]) from extended thrust ``f``.
 

@@ -263,6 +263,21 @@ def thruster_step_nb(
     Outputs may alias inputs.  See the module docstring for the model.
     """
     nt = force.shape[0]
+    lag = np.empty(nt)
+    for i in range(nt):
+        lag[i] = np.exp(-dt / p.time_constant[i]) if p.time_constant[i] > 0.0 else 0.0
+    thruster_step_lag_nb(force, angle, last_sign, dwell, d_force, d_angle, mask, p, dt, lag,
+                         force_out, angle_out, last_sign_out, dwell_out)
+
+
+@nb.njit(cache=True, inline="always")
+def thruster_step_lag_nb(
+    force, angle, last_sign, dwell, d_force, d_angle, mask, p, dt, lag,
+    force_out, angle_out, last_sign_out, dwell_out,
+):
+    """:func:`thruster_step_nb` with the lag factors ``exp(-dt / T_i)`` given (the
+    closed-loop kernel computes them once per run instead of once per step)."""
+    nt = force.shape[0]
     for i in range(nt):
         k = p.kind[i]
         if mask[i] == 0.0:
@@ -273,8 +288,7 @@ def thruster_step_nb(
             continue
         # Saturated demand, then exact first-order lag.
         fd = min(max(d_force[i], p.f_min[i]), p.f_max[i])
-        a = np.exp(-dt / p.time_constant[i]) if p.time_constant[i] > 0.0 else 0.0
-        f_lag = fd + (force[i] - fd) * a
+        f_lag = fd + (force[i] - fd) * lag[i]
         ls = last_sign[i]
         dw = dwell[i]
         if ls != 0.0 and ls * f_lag < 0.0:
@@ -361,33 +375,32 @@ def thruster_step(
 def body_forces_nb(force, angle, p, fx_out, fy_out):
     """BODY force ``(Fx, Fy)`` of each thruster from its feedback (1-D arrays)."""
     for i in range(force.shape[0]):
-        k = p.kind[i]
-        if k == KIND_TUNNEL:
-            fx_out[i] = 0.0
-            fy_out[i] = force[i]
-        elif k == KIND_AZIMUTH:
-            fx_out[i] = force[i] * np.cos(angle[i])
-            fy_out[i] = force[i] * np.sin(angle[i])
-        else:
-            fx_out[i] = force[i]
-            lift = min(p.rudder_ratio[i] * max(force[i], 0.0), p.side_force_max[i])
-            fy_out[i] = lift * angle[i] / p.angle_max[i]
+        fx_out[i], fy_out[i] = _body_force(i, force[i], angle[i], p)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
+def _body_force(i, force, angle, p):
+    """BODY force ``(Fx, Fy)`` of thruster ``i`` with thrust ``force`` at ``angle``."""
+    k = p.kind[i]
+    if k == KIND_TUNNEL:
+        return 0.0, force
+    if k == KIND_AZIMUTH:
+        return force * np.cos(angle), force * np.sin(angle)
+    lift = min(p.rudder_ratio[i] * max(force, 0.0), p.side_force_max[i])
+    return force, lift * angle / p.angle_max[i]
+
+
+@nb.njit(cache=True, inline="always")
 def tau_from_feedback_nb(force, angle, p, tau_out):
     """Generalized force ``tau = [X, Y, N]``, ``N = sum(x Fy - y Fx)``, one vessel."""
-    nt = force.shape[0]
-    fx = np.empty(nt)
-    fy = np.empty(nt)
-    body_forces_nb(force, angle, p, fx, fy)
     tau_out[0] = 0.0
     tau_out[1] = 0.0
     tau_out[2] = 0.0
-    for i in range(nt):
-        tau_out[0] += fx[i]
-        tau_out[1] += fy[i]
-        tau_out[2] += p.x[i] * fy[i] - p.y[i] * fx[i]
+    for i in range(force.shape[0]):  # no temporaries: this runs every step of the loop
+        fx, fy = _body_force(i, force[i], angle[i], p)
+        tau_out[0] += fx
+        tau_out[1] += fy
+        tau_out[2] += p.x[i] * fy - p.y[i] * fx
 
 
 @nb.njit(cache=True)

@@ -33,9 +33,9 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from dpstation.control.allocation import allocate_nb, extended_to_demand_nb
+from dpstation.control.allocation import allocate_nb, allocate_pinv_nb, extended_to_demand_nb
 from dpstation.control.pid import pid_force
-from dpstation.model.thrusters import tau_from_feedback_nb, thruster_step_nb
+from dpstation.model.thrusters import tau_from_feedback_nb, thruster_step_lag_nb
 from dpstation.signal.filters import notch_tv_step_g
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
@@ -126,7 +126,7 @@ class Params(NamedTuple):
     trk_cfg: np.ndarray  # (n, TRACKER_CFG_LEN)
     sel_cfg: np.ndarray  # (n, SELECTIVE_CFG_LEN)
     iso_c: np.ndarray  # (n, 5) high-pass biquad for the ISO metric
-    act_alloc: np.ndarray  # (n,) 1 = per-thruster allocation and dynamics, 0 = (2.1)-(2.2)
+    act_alloc: np.ndarray  # (n,) 0 = (2.1)-(2.2); per-thruster dynamics with 1 = QP, 2 = fast
     thr_fail_t: np.ndarray  # (n, n_thr) time each thruster fails (inf: never)
     phi_v: np.ndarray  # (n, 3, 3) exact transition of nu alone (allocation mode)
     gam_v: np.ndarray  # (n, 3, 3) input matrix of tau + tau_env on nu (allocation mode)
@@ -380,6 +380,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     sign_new = np.zeros(nthr)
     dwell_new = np.zeros(nthr)
     tau_thr = np.zeros(3)
+    thr_lag = np.zeros(nthr)  # exp(-dt / T) of each thruster's thrust lag
+    for q in range(nthr):
+        thr_lag[q] = np.exp(-dt / tp.time_constant[q]) if tp.time_constant[q] > 0.0 else 0.0
     eta_m = np.zeros(3)  # what the controller sees: measured eta, nu and IMU nu_dot
     nu_m = np.zeros(3)
     acc_m = np.zeros(3)
@@ -647,11 +650,16 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             # the applied thrust is held over the step (it is the thrusters' feedback)
             for q in range(nthr):
                 thr_mask[q] = 0.0 if t >= thr_fail_t[q] else 1.0
-            allocate_nb(tau_c, f_ext, thr_angle, thr_mask, dt, ap, f_new)
+            if act_alloc == 1:
+                allocate_nb(tau_c, f_ext, thr_angle, thr_mask, dt, ap, f_new)
+            else:
+                allocate_pinv_nb(tau_c, thr_mask, ap.pinv, ap.kind, ap.var0, ap.f_min,
+                                 ap.f_max, f_new)
             f_ext[:] = f_new
             extended_to_demand_nb(f_ext, thr_angle, thr_mask, dt, ap, thr_dforce, thr_dangle)
-            thruster_step_nb(thr_force, thr_angle, thr_sign, thr_dwell, thr_dforce, thr_dangle,
-                             thr_mask, tp, dt, force_new, angle_new, sign_new, dwell_new)
+            thruster_step_lag_nb(thr_force, thr_angle, thr_sign, thr_dwell, thr_dforce,
+                                 thr_dangle, thr_mask, tp, dt, thr_lag, force_new, angle_new,
+                                 sign_new, dwell_new)
             thr_force[:] = force_new
             thr_angle[:] = angle_new
             thr_sign[:] = sign_new

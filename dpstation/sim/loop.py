@@ -193,7 +193,8 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
         trk_cfg=trk_cfg, sel_cfg=sel_cfg,
         iso_c=tf_to_biquad([1.0, 0.0], [1.0, s.metrics.iso_highpass], dt),
         div_limit=np.array(s.metrics.divergence_limit),
-        act_alloc=np.array(1.0 if s.actuator.model == "thrusters" else 0.0),
+        act_alloc=np.array(0.0 if s.actuator.model == "generalized"
+                           else 1.0 if s.actuator.allocation == "qp" else 2.0),
         thr_fail_t=fail_t, phi_v=phi_v, gam_v=gam_v,
     )
 

@@ -62,6 +62,8 @@ class FailureSpec:
 class ActuatorSpec:
     model: str = _f("generalized", choices=("generalized", "thrusters"),
                     doc="(2.1)-(2.2) per DOF, or per-thruster dynamics with QP allocation")
+    allocation: str = _f("qp", choices=("qp", "pinv"),
+                         doc="thrusters: constrained QP, or the fast clipped pseudo-inverse")
     failures: tuple[FailureSpec, ...] = _f(())
     time_constants: Vec3 = _f((10.0, 10.0, 10.0), gt=0, doc="T of Eq. (2.1) [s]")
     tau_max: Vec3 = _f((8.6397e5, 7.3256e5, 2.6129e7), gt=0, doc="Table B.0.3 [N, N, N m]")

@@ -8,10 +8,11 @@ from dpstation.sim.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
 
+@pytest.mark.parametrize("allocation", ["qp", "pinv"])
 @pytest.mark.parametrize("case", ["mt_case1_sideways", "mt_case2_headon",
                                   "mt_case3_position_change"])
-def test_aff_beats_pid_with_allocation_on(case):
-    scn = load_scenario(SCENARIOS / f"{case}.toml")
+def test_aff_beats_pid_with_allocation_on(case, allocation):
+    scn = load_scenario(SCENARIOS / f"{case}.toml", [f"actuator.allocation={allocation}"])
     rows = [r for r in rows_for(scn) if r.strategy.name in ("PID", "AFF")]
     r = simulate(rows)
     pid, aff = r.names().index("PID"), r.names().index("AFF")
