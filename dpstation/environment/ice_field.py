@@ -627,7 +627,11 @@ class IceField:
         ca, sa = np.cos(ang[idx]), np.sin(ang[idx])
         vx = pos[idx, None, 0] + ca[:, None] * loc[..., 0] - sa[:, None] * loc[..., 1]
         vy = pos[idx, None, 1] + sa[:, None] * loc[..., 0] + ca[:, None] * loc[..., 1]
-        areas = np.array([polygon_area(self._local[i]) for i in idx])
+        # Floe shapes never change: their areas are computed once per registered floe
+        # (the shoelace per floe and snapshot was most of this method's time).
+        if getattr(self, "_areas", None) is None or len(self._areas) != n:
+            self._areas = np.array([polygon_area(v) for v in self._local], dtype=float)
+        areas = self._areas[idx]
         return FloeSnapshot(
             ids=np.array([self._ids[i] for i in idx], dtype=np.int64),
             positions=pos[idx],

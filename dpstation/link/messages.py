@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import msgspec
 
-#: Major.minor; a peer with another major version is refused. 1.1: thruster positions.
-SCHEMA_VERSION = (1, 1)
+#: Major.minor; a peer with another major version is refused. Minor versions only add
+#: optional fields with defaults, so older messages decode. 1.1: thruster positions.
+#: 1.2: reference-model limits and scenario file in the state; radar period and range,
+#: predicted impacts and filled-in tracks in the ice scene.
+SCHEMA_VERSION = (1, 2)
 SCHEMA_MAJOR = SCHEMA_VERSION[0]
 
 
@@ -50,6 +53,22 @@ class ThrusterState(msgspec.Struct, frozen=True):
     y: float = 0.0
 
 
+class ReferenceModelState(msgspec.Struct, frozen=True):
+    """The reference model that turns a setpoint into the path the controller follows.
+
+    Per DOF ``[north, east, heading]``, as the simulation has them. Both models clip
+    the reference speed at ``v_max``; the third-order one also the acceleration.
+    Empty lists: not reported (a control computer older than schema 1.2).
+    """
+
+    model: str = ""  # "first_order" | "third_order" | "" (not reported)
+    v_max: list[float] = []  # speed limits [m/s, m/s, rad/s]
+    a_max: list[float] = []  # acceleration limits [m/s^2, m/s^2, rad/s^2] (third order)
+    time_constant: list[float] = []  # first order: time constants [s]
+    w: list[float] = []  # third order: natural frequencies [rad/s]
+    zeta: list[float] = []  # third order: relative damping [-]
+
+
 class VesselState(msgspec.Struct, frozen=True, tag="state"):
     """The full picture of one vessel at one instant (10 Hz by default)."""
 
@@ -82,6 +101,8 @@ class VesselState(msgspec.Struct, frozen=True, tag="state"):
     alarm_radius: float
     thrusters: list[ThrusterState] = []
     in_command: str = ""  # station id holding command ("" = embedded / none)
+    reference: ReferenceModelState = msgspec.field(default_factory=ReferenceModelState)
+    scenario_file: str = ""  # stem of the scenario file (what LoadScenario takes), "" unknown
 
 
 class Floe(msgspec.Struct, frozen=True, array_like=True):
@@ -93,16 +114,32 @@ class Floe(msgspec.Struct, frozen=True, array_like=True):
 
 
 class Track(msgspec.Struct, frozen=True, array_like=True):
+    """A confirmed floe track (radar + tracker), NED, at the scene's time."""
+
     id: int
-    north: float
+    north: float  # tracked point (the floe's closest point to the radar) [m]
     east: float
-    v_north: float
+    v_north: float  # [m/s]
     v_east: float
-    age: float
-    quality: float
+    age: float  # time since the track was started [s]
+    quality: float  # radar turns with a detection / turns since birth [-]
     t_impact: float = float("nan")  # predicted time to impact [s], NaN = no impact
-    impact_x: float = float("nan")  # predicted point of impact (BODY)
+    impact_x: float = float("nan")  # predicted point of impact (BODY about CO) [m]
     impact_y: float = float("nan")
+
+
+class Impact(msgspec.Struct, frozen=True, array_like=True):
+    """A predicted floe impact (Algorithm 5.2.1 on a track), soonest first in the scene."""
+
+    track_id: int
+    t_impact: float  # time to impact from the scene's t [s]
+    x: float  # point of impact on the hull, BODY about CO [m]
+    y: float
+    north: float  # the same point in NED [m]
+    east: float
+    force: float  # estimated impact force F_I [N]
+    angle: float = float("nan")  # angle of impact (ice comes from), clockwise from the bow
+    planned: bool = False  # the predictive pulse is planned for this impact
 
 
 class IceScene(msgspec.Struct, frozen=True, tag="ice"):
@@ -113,8 +150,12 @@ class IceScene(msgspec.Struct, frozen=True, tag="ice"):
     t: float
     floes: list[Floe]
     radar_bearing: float = 0.0  # current beam bearing from the bow [rad]
-    returns: list[float] = []  # flattened NED [n0, e0, n1, e1, ...] of the last sweep
+    returns: list[float] = []  # flattened NED [n0, e0, n1, e1, ...] of the last turn
     tracks: list[Track] = []
+    radar_period: float = 0.0  # s per beam turn (clockwise); 0 = not reported
+    radar_range: float = 0.0  # radar range [m]; 0 = not reported
+    track_range: float = 0.0  # tracker guard zone about CO [m]; 0 = not reported
+    impacts: list[Impact] = []
 
 
 class Alarm(msgspec.Struct, frozen=True):

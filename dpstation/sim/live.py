@@ -4,6 +4,13 @@
 place when an operator command is accepted. Every command gets a
 :class:`~dpstation.link.messages.Reply`; a refused command says why and changes
 nothing. It is not thread-safe: its owner serialises calls.
+
+While an ice field is on, the radar, the floe tracker and the impact prediction
+run with it (:mod:`dpstation.sim.sensing`), and :meth:`LiveSim.ice_scene`
+carries their picture. With the predictive feedforward on, the earliest
+tracked impact sets the pulse (5.9) as in ``dpstation.sim.tracked``
+(docs/predictive.md, "Tracked mode"), unless an injected impact is pending
+(then its known force and time set it, the thesis' oracle mode).
 """
 
 from __future__ import annotations
@@ -16,11 +23,13 @@ import numpy as np
 
 from dpstation.environment.ice import impact_force
 from dpstation.environment.waves import discrete_wave_model, wave_spectrum_params
+from dpstation.estimation.impact import predictive_force
 from dpstation.link import messages as msg
 from dpstation.sim import kernel
 from dpstation.sim.alarms import AlarmBook
 from dpstation.sim.loop import build_params, copy_state, initial_state, rows_for, thruster_model
 from dpstation.sim.scenario import DEG, THRUSTER_NAMES, Scenario, ScenarioError, load_scenario
+from dpstation.sim.sensing import IceSensing, SensingConfig
 
 #: Kernel parameters that make up a controller strategy (switched together).
 STRATEGY_FIELDS = ("kp", "kd", "ki", "kp3", "kd3", "aff_gain", "m_bar", "d_bar", "delay",
@@ -31,6 +40,14 @@ SPEEDS_MAX = 50.0
 MAX_SETPOINT_OFFSET = 1000.0  # m from the origin
 IMPACT_LEAD = 10.0  # s between an injected impact being "seen" and hitting
 REASONS = {0: "", 1: "initialising", 2: "disturbance detected", 3: "disabled"}
+#: Tracked-mode pulse: impacts further ahead are not acted on [s] (as TrackedConfig.horizon).
+PULSE_HORIZON = 30.0
+#: Tracked-mode pulse: predicted impacts below this force are ignored [N]. Small floes
+#: of a drifting field hit all the time; pulsing for each makes it worse
+#: (docs/predictive.md, "Tracked mode").
+PULSE_MIN_FORCE = 5.0e4
+#: Radar evaluation interval of the live sensing [s] (rounded to whole control steps).
+RADAR_DT = 1.25
 
 
 class Refused(Exception):
@@ -58,13 +75,16 @@ class LiveSim:
     vessel_id : name used on the wire.
     scenario_dir : where :class:`LoadScenario` looks for ``NAME.toml``.
     warning_radius, alarm_radius : operating circles [m].
+    scenario_file : stem of the file ``scenario`` came from (what :class:`LoadScenario`
+        takes); by default looked up in ``scenario_dir`` by the scenario's name.
     """
 
     def __init__(self, scenario: Scenario, vessel_id: str = "dp1",
                  scenario_dir: Path | None = None, warning_radius: float = 3.0,
-                 alarm_radius: float = 5.0) -> None:
+                 alarm_radius: float = 5.0, scenario_file: str = "") -> None:
         self.vessel_id = vessel_id
         self.scenario_dir = scenario_dir
+        self.scenario_file = scenario_file or self._find_file(scenario)
         self.warning_radius = warning_radius
         self.alarm_radius = alarm_radius
         self.paused = False
@@ -106,6 +126,19 @@ class LiveSim:
         self.varying_ice = False
         self.ice_field = None
         self._ice_cfg = None
+        self.sensing: IceSensing | None = None
+        self._radar_every = max(1, round(RADAR_DT / scenario.dt))
+        self._radar_next_k = 0
+        self._pulse_source = ""  # "oracle" | "tracked" | "": what set the predictive pulse
+        self._pulse_track = -1
+        ref = scenario.reference
+        third = ref.model == "third_order"
+        self.reference = msg.ReferenceModelState(
+            model=ref.model, v_max=[float(v) for v in ref.v_max],
+            a_max=[float(v) for v in ref.a_max] if third else [],
+            time_constant=[] if third else [float(v) for v in ref.time_constant],
+            w=[float(v) for v in ref.w] if third else [],
+            zeta=[float(v) for v in ref.zeta] if third else [])
         self._empty_log = np.zeros((1, 0, kernel.NLOG))
         tp, ap = thruster_model()
         self._tp_ap = (ap, tp)
@@ -134,6 +167,8 @@ class LiveSim:
             self.k += nsteps
         else:
             for _ in range(nsteps):
+                if self.sensing is not None and self.k >= self._radar_next_k:
+                    self._sense()
                 self.params.ext_tau[0] = self.ice_field.step(self.state.eta[0],
                                                               self.state.nu[0], self.dt)
                 kernel.run_steps(self.params, self.state, self.k, 1, self.dt,
@@ -284,6 +319,46 @@ class LiveSim:
         else:  # pragma: no cover - the union is closed
             raise Refused(f"unsupported command {type(cmd).__name__}")
 
+    def _sense(self) -> None:
+        """One radar interval of the live sensing; after a full turn, re-plan the pulse."""
+        self._radar_next_k = self.k + self._radar_every
+        t = self.t
+        if self.sensing.observe(t, self.state.eta[0].copy(), self.ice_field.floes()):
+            self._plan_tracked_pulse(t)
+
+    def _plan_tracked_pulse(self, t: float) -> None:
+        """Tracked-mode pulse (5.9) for the earliest predicted impact, as in ``sim.tracked``.
+
+        Re-planned every radar turn until the pulse starts; a running pulse is never
+        changed; a planned pulse whose impact went away is cancelled. An injected
+        impact that is still ahead (oracle mode) takes precedence.
+        """
+        p = self.params
+        if not self.predictive or (self._pulse_source == "oracle" and t < p.pred_t1[0]):
+            return
+        if p.pred_t0[0] <= t < p.pred_t1[0]:
+            return  # running
+        pr = self.scenario.strategies[self.strategy].predictive
+        im = self.sensing.upcoming(t)
+        ok = np.flatnonzero((im.t - t < PULSE_HORIZON) & (im.force >= PULSE_MIN_FORCE))
+        if len(ok) and im.t[ok[0]] - t > pr.gamma_t:
+            i = ok[0]
+            tau = predictive_force(np.array(pr.gamma_f * im.force[i]),
+                                   np.array(im.theta_aoi[i]), np.asarray(im.r_cg[i]))
+            p.pred_tau[0] = np.asarray(tau, dtype=float).reshape(3)
+            if abs(p.pred_tau[0, 2]) < pr.moment_threshold:
+                p.pred_tau[0, 2] = 0.0
+            p.pred_t0[0], p.pred_t1[0] = im.t[i] - pr.gamma_t, im.t[i]
+            self._pulse_source, self._pulse_track = "tracked", int(im.track_id[i])
+        elif p.pred_t0[0] > t:  # the predicted impact went away (or is too close): cancel
+            self._clear_pulse()
+
+    def _clear_pulse(self) -> None:
+        p = self.params
+        p.pred_tau[0] = 0.0
+        p.pred_t0[0] = p.pred_t1[0] = math.inf
+        self._pulse_source, self._pulse_track = "", -1
+
     def _schedule_predictive(self) -> None:
         """Oracle predictive pulse (5.9) for an injected impact that has not hit yet."""
         p = self.params
@@ -295,14 +370,18 @@ class LiveSim:
             if abs(p.pred_tau[0, 2]) < pr.moment_threshold:
                 p.pred_tau[0, 2] = 0.0
             p.pred_t0[0], p.pred_t1[0] = self._impact_t - pr.gamma_t, self._impact_t
+            self._pulse_source, self._pulse_track = "oracle", -1
         else:
-            p.pred_tau[0] = 0.0
-            p.pred_t0[0] = p.pred_t1[0] = math.inf
+            # the tracked mode plans again at the next radar turn
+            self._clear_pulse()
 
     def _set_ice_field(self, cmd: msg.SetIceField) -> None:
         if not cmd.enabled:
             self.ice_field = None
+            self.sensing = None
             self.params.ext_tau[0] = 0.0
+            if self._pulse_source == "tracked":
+                self._clear_pulse()
             return
         _in_range("ice concentration", cmd.concentration, 0.0, 0.6)
         _in_range("ice drift speed", cmd.drift_speed, 0.0, 2.0, " m/s")
@@ -313,8 +392,15 @@ class LiveSim:
         cfg = IceFieldConfig(concentration=cmd.concentration, drift_speed=cmd.drift_speed,
                              drift_direction=cmd.drift_direction_deg * DEG,
                              seed=self.scenario.seed)
-        self.ice_field = IceField(cfg, HullGeometry(), eta0=self.state.eta[0].copy())
+        hull = HullGeometry()
+        self.ice_field = IceField(cfg, hull, eta0=self.state.eta[0].copy())
         self._ice_cfg = cmd
+        # Radar, tracker and impact prediction run whenever the field is on.
+        self.sensing = IceSensing(SensingConfig(radar_dt=self._radar_every * self.dt), hull,
+                                  seed=self.scenario.seed, t0=self.t)
+        self._radar_next_k = self.k
+        if self._pulse_source == "tracked":
+            self._clear_pulse()
 
     def _restart(self) -> None:
         self._load(self.scenario)
@@ -333,6 +419,25 @@ class LiveSim:
         except ScenarioError as exc:
             raise Refused(str(exc)) from None
         self._load(scn)
+        self.scenario_file = name
+
+    def _find_file(self, scenario: Scenario) -> str:
+        """Stem of the file in ``scenario_dir`` that holds ``scenario`` ("" if none)."""
+        d = self.scenario_dir
+        if d is None:
+            return ""
+        if (Path(d) / f"{scenario.name}.toml").exists():
+            return scenario.name
+        import tomllib
+
+        for q in sorted(Path(d).glob("*.toml")):
+            try:
+                with q.open("rb") as fh:
+                    if tomllib.load(fh).get("name") == scenario.name:
+                        return q.stem
+            except (OSError, tomllib.TOMLDecodeError):
+                continue
+        return ""
 
     # ------------------------------------------------------------------ alarms
 
@@ -399,7 +504,8 @@ class LiveSim:
             environment=env, ise=s.ise[0].tolist(), max_pos_error=float(s.max_pos[0]),
             scenario=self.scenario.name, warning_radius=self.warning_radius,
             alarm_radius=self.alarm_radius, in_command=self.in_command,
-            thrusters=self._thrusters(),
+            thrusters=self._thrusters(), reference=self.reference,
+            scenario_file=self.scenario_file,
         )
 
     def _thrusters(self) -> list[msg.ThrusterState]:
@@ -429,8 +535,42 @@ class LiveSim:
                                   east=float(snap.positions[i, 1]),
                                   heading=float(snap.headings[i]), vertices=local))
         self._seq += 1
-        return msg.IceScene(schema_major=msg.SCHEMA_MAJOR, seq=self._seq, t=self.t,
-                            floes=floes)
+        t = self.t
+        sensing = self.sensing
+        if sensing is None:
+            return msg.IceScene(schema_major=msg.SCHEMA_MAJOR, seq=self._seq, t=t, floes=floes)
+        im = sensing.upcoming(t)
+        first = {}  # track id -> index of its impact
+        for i, tid in enumerate(im.track_id.tolist()):
+            first.setdefault(tid, i)
+        pulse_planned = self._pulse_source == "tracked" and self.params.pred_t1[0] > t
+        impacts = [
+            msg.Impact(track_id=int(im.track_id[i]), t_impact=float(im.t[i] - t),
+                       x=float(im.p_body[i, 0]), y=float(im.p_body[i, 1]),
+                       north=float(im.p_ned[i, 0]), east=float(im.p_ned[i, 1]),
+                       force=float(im.force[i]), angle=float(im.theta_aoi[i]),
+                       planned=bool(pulse_planned and im.track_id[i] == self._pulse_track))
+            for i in range(len(im))
+        ]
+        rep = sensing.report(t)
+        period = sensing.period
+        tracks = []
+        for i in range(len(rep.ids)):
+            tid = int(rep.ids[i])
+            j = first.get(tid)
+            tracks.append(msg.Track(
+                id=tid, north=float(rep.position[i, 0]), east=float(rep.position[i, 1]),
+                v_north=float(rep.velocity[i, 0]), v_east=float(rep.velocity[i, 1]),
+                age=float(rep.age[i]) * period, quality=float(rep.quality[i]),
+                t_impact=impacts[j].t_impact if j is not None else math.nan,
+                impact_x=impacts[j].x if j is not None else math.nan,
+                impact_y=impacts[j].y if j is not None else math.nan))
+        cfg = sensing.cfg
+        return msg.IceScene(
+            schema_major=msg.SCHEMA_MAJOR, seq=self._seq, t=t, floes=floes,
+            radar_bearing=sensing.bearing(t), returns=sensing.returns(t).ravel().tolist(),
+            tracks=tracks, radar_period=period, radar_range=cfg.radar.max_range,
+            track_range=cfg.track_range, impacts=impacts)
 
     def alarms(self) -> msg.AlarmList:
         self._seq += 1

@@ -243,7 +243,7 @@ def run_station(scenario_path: str | Path, host: str = "127.0.0.1", port: int = 
     from dpstation.station.source import LocalSource
 
     path = Path(scenario_path)
-    sim = LiveSim(load_scenario(path), scenario_dir=path.parent)
+    sim = LiveSim(load_scenario(path), scenario_dir=path.parent, scenario_file=path.stem)
     for cmd in [msg.SetSimulation(paused=False, speed=float(speed))] + (
             [msg.SetIceField(enabled=True)] if ice_field else []):
         r = sim.handle(cmd)

@@ -66,6 +66,94 @@ def _fmt(v: float, nd: int = 2) -> str:
     return f"{v:.{nd}f}" if math.isfinite(v) else "–"
 
 
+def _wrap_rad(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def reference_limits_text(ref: msg.ReferenceModelState) -> str:
+    """The reference model and its limits as the simulation reports them (markdown)."""
+    if not ref.model or len(ref.v_max) != 3:
+        return "Reference model: not reported by the control computer"
+    v = ref.v_max
+    if ref.model == "third_order":
+        head = "third order"
+        if len(ref.w) == 3:
+            head += f", ω {ref.w[0]:g} / {ref.w[1]:g} / {ref.w[2]:g} rad/s"
+    else:
+        head = "first order"
+        if len(ref.time_constant) == 3:
+            tc = ref.time_constant
+            head += f", T {tc[0]:g} / {tc[1]:g} / {tc[2]:g} s"
+    text = (f"Reference model: **{head}**  \n"
+            f"speed limits: north {v[0]:.2f} m/s, east {v[1]:.2f} m/s, "
+            f"yaw rate {math.degrees(v[2]):.2f} °/s")
+    if len(ref.a_max) == 3:
+        a = ref.a_max
+        text += (f"  \nacceleration limits: north {a[0]:.3f} m/s², east {a[1]:.3f} m/s², "
+                 f"yaw {math.degrees(a[2]):.3f} °/s²")
+    return text
+
+
+def reference_move_time(ref: msg.ReferenceModelState, start: list[float],
+                        target: list[float] | tuple[float, ...], tol_pos: float = 0.1,
+                        tol_psi: float = math.radians(0.5), dt: float = 0.1,
+                        t_max: float = 3600.0) -> float:
+    """Time the reference model needs to bring ``eta_d`` from ``start`` to ``target`` [s].
+
+    The same equations as the simulation's reference model (``sim.kernel``,
+    semi-implicit Euler; its test compares the two), started at rest at
+    ``start``: first order ``v = clip((r - eta_d) / T, +-v_max)``, or third order
+    ``d3 = w^3 (r - eta_d) - (2 zeta + 1) (w^2 d1 + w d2)`` with acceleration and
+    speed clipped. Returns the first time every DOF is within ``tol_pos`` [m] /
+    ``tol_psi`` [rad] of the target, ``inf`` beyond ``t_max`` and ``nan`` if the
+    model is not reported.
+
+    Parameters
+    ----------
+    ref : reference model from the state.
+    start, target : ``[north, east, psi]`` [m, m, rad].
+    """
+    third = ref.model == "third_order"
+    if len(ref.v_max) != 3 or (third and (len(ref.w) != 3 or len(ref.a_max) != 3
+                                          or len(ref.zeta) != 3)) \
+            or (not third and len(ref.time_constant) != 3):
+        return float("nan")
+    eta = [float(x) for x in start]
+    r = [float(x) for x in target]
+    v = [0.0, 0.0, 0.0]
+    a = [0.0, 0.0, 0.0]
+    tol = (tol_pos, tol_pos, tol_psi)
+
+    def err(j: int) -> float:
+        e = r[j] - eta[j]
+        return _wrap_rad(e) if j == 2 else e
+
+    n = int(math.ceil(t_max / dt))
+    for k in range(n + 1):
+        if all(abs(err(j)) <= tol[j] for j in range(3)):
+            return k * dt
+        for j in range(3):
+            e = err(j)
+            if third:
+                w, c = ref.w[j], 2.0 * ref.zeta[j] + 1.0
+                jerk = w * w * w * e - c * w * w * v[j] - c * w * a[j]
+                a[j] = min(max(a[j] + jerk * dt, -ref.a_max[j]), ref.a_max[j])
+                v[j] = min(max(v[j] + a[j] * dt, -ref.v_max[j]), ref.v_max[j])
+            else:
+                v[j] = min(max(e / ref.time_constant[j], -ref.v_max[j]), ref.v_max[j])
+            eta[j] += v[j] * dt
+        eta[2] = _wrap_rad(eta[2])
+    return float("inf")
+
+
+def _fmt_duration(t: float) -> str:
+    if not math.isfinite(t):
+        return "more than an hour" if t == math.inf else "unknown"
+    if t < 120:
+        return f"{t:.0f} s"
+    return f"{t / 60:.1f} min"
+
+
 class Panels:
     """All controls and readouts in the side panel.
 
@@ -73,7 +161,8 @@ class Panels:
     ----------
     server : viser server (controls live in ``server.gui``, so every browser shares them).
     send : function that emits a command for a browser and returns the reply.
-    scenarios : scenario names offered for loading.
+    scenarios : scenario file stems offered for loading (what ``LoadScenario`` takes); the
+        dropdown selects the one the state names in ``scenario_file`` (or ``scenario``).
     on_camera : ``on_camera(client, preset)`` for the camera buttons.
     """
 
@@ -96,6 +185,7 @@ class Panels:
                 self.sp_north = gui.add_number("North [m]", 0.0, step=0.1)
                 self.sp_east = gui.add_number("East [m]", 0.0, step=0.1)
                 self.sp_heading = gui.add_number("Heading [deg]", 0.0, step=0.1)
+                self.ref_md = gui.add_markdown("Reference model: –")
                 self.sp_move = gui.add_button("Move setpoint…")
                 self.sp_confirm_text = gui.add_markdown("", visible=False)
                 self.sp_confirm = gui.add_button("Confirm", color="green", visible=False)
@@ -187,12 +277,7 @@ class Panels:
                                 "setpoint is not a number"), ev.client)
                 return
             self._pending_sp = vals
-            s = self._seen.get("_state")
-            dist = math.hypot(vals[0] - s.eta[0], vals[1] - s.eta[1]) if s else float("nan")
-            self.sp_confirm_text.content = (
-                f"Move to **N {vals[0]:.1f} m, E {vals[1]:.1f} m, heading {vals[2]:.1f}°**? "
-                f"({_fmt(dist, 1)} m from the vessel; the reference model moves it at its "
-                f"speed and rate limits)")
+            self.sp_confirm_text.content = self.confirm_text(vals, self._seen.get("_state"))
             for h in (self.sp_confirm_text, self.sp_confirm, self.sp_cancel):
                 h.visible = True
 
@@ -298,7 +383,7 @@ class Panels:
 
         @self.load.on_click
         def _(ev: viser.GuiEvent) -> None:
-            self._cmd(msg.LoadScenario(self.scenario.value), ev.client)
+            self.load_selected(ev.client)
 
         @self.restart.on_click
         def _(ev: viser.GuiEvent) -> None:
@@ -307,6 +392,32 @@ class Panels:
         @self.camera.on_click
         def _(ev: viser.GuiEvent) -> None:
             on_camera(ev.client, "follow" if self.camera.value.startswith("Follow") else "top")
+
+    def load_selected(self, client: Any) -> Reply:
+        """Load the scenario picked in the dropdown; on refusal show the running one again."""
+        reply = self._cmd(msg.LoadScenario(self.scenario.value), client)
+        if not reply.accepted:
+            self._revert(self.scenario, "scenario")
+        return reply
+
+    @staticmethod
+    def confirm_text(vals: tuple[float, float, float], s: VesselState | None) -> str:
+        """The confirm line of a setpoint move: where, how far, the limits and how long."""
+        text = f"Move to **N {vals[0]:.1f} m, E {vals[1]:.1f} m, heading {vals[2]:.1f}°**?"
+        if s is None:
+            return text
+        dist = math.hypot(vals[0] - s.eta[0], vals[1] - s.eta[1])
+        text += f" ({_fmt(dist, 1)} m from the vessel)"
+        ref = s.reference
+        if ref.model and len(ref.v_max) == 3:
+            target = (vals[0], vals[1], math.radians(vals[2]))
+            t = reference_move_time(ref, list(s.eta_d), target)
+            kind = "third-order" if ref.model == "third_order" else "first-order"
+            text += (f"  \nThe {kind} reference model moves at most "
+                     f"{max(ref.v_max[0], ref.v_max[1]):.2f} m/s and "
+                     f"{math.degrees(ref.v_max[2]):.2f} °/s: the reference reaches it in "
+                     f"about **{_fmt_duration(t)}** (within 0.1 m and 0.5°).")
+        return text
 
     @staticmethod
     def _user_event(ev: viser.GuiEvent) -> bool:
@@ -411,9 +522,15 @@ class Panels:
         if names and self.thr_name.options != names:
             self.thr_name.options = names
         self._md(self.sim_md, (
-            f"Simulation **{run}** at t = {s.t:.1f} s · scenario **{s.scenario}**  \n"
+            f"Simulation **{run}** at t = {s.t:.1f} s · scenario **{s.scenario}**"
+            f"{f' ({s.scenario_file}.toml)' if s.scenario_file else ''}  \n"
             f"waves Hs {env.hs:g} m, w0 {env.w0:g} rad/s ({'on' if env.waves_on else 'off'}) · "
             f"impact {'ACTIVE' if env.impact_active else 'none'} · ice field "
             f"{'on' if env.ice_field_on else 'off'}"))
-        if s.scenario in self.scenario.options:
-            self._sync(self.scenario, "scenario", s.scenario)
+        self._md(self.ref_md, reference_limits_text(s.reference))
+        # The dropdown lists file stems (what LoadScenario takes); the state names the
+        # file it was loaded from (schema 1.2) and, always, the scenario's own name.
+        opts = self.scenario.options
+        current = next((x for x in (s.scenario_file, s.scenario) if x and x in opts), None)
+        if current is not None:
+            self._sync(self.scenario, "scenario", current)

@@ -3,7 +3,10 @@
 Every node is created once in :meth:`Scene.__init__`; :meth:`Scene.update` and
 :meth:`Scene.update_ice` only assign poses and props (anchors.md, "viser":
 re-creating nodes stutters). Ice floes are one batched mesh whose instances are
-moved, so hundreds of floes cost one node.
+moved, so hundreds of floes cost one node; radar returns, track markers and
+impact points are point clouds, velocity vectors one arrows node, impact paths
+one line-segments node. Only the labels (track IDs, impact times) are one node
+each, from a fixed pool that is re-used, never re-created.
 
 Frames: the scene root is NED (x north, y east, z down) and
 ``scene.set_up_direction("-z")`` renders it upright. The vessel node ``/vessel``
@@ -35,14 +38,17 @@ PREDICTIVE = (220, 40, 220)
 ICE = (235, 240, 250)
 RADAR = (120, 255, 120)
 TRACK = (255, 230, 80)
+IMPACT = (255, 60, 60)
 
 #: Length of the trail of past positions, in samples (one per published state).
 TRAIL_SAMPLES = 600
-#: Radar beam length drawn [m].
-RADAR_RANGE = 600.0
+#: Radar beam length drawn when the ice scene does not report the range [m].
+RADAR_RANGE = 500.0
 #: Number of labels kept for floe tracks and predicted impacts (re-used, never re-created).
 TRACK_LABELS = 24
 IMPACT_LABELS = 6
+#: Heights (NED z, negative is up) of the ice overlays, above the floes' tops (z = -0.5).
+Z_RETURNS, Z_TRACKS, Z_IMPACTS, Z_BEAM = -1.0, -1.5, -3.0, -8.0
 #: Seconds of track velocity drawn as a vector.
 TRACK_VECTOR_SECONDS = 30.0
 #: Template floe: a regular octagon of unit area, 1 m thick (scaled per instance).
@@ -90,6 +96,11 @@ def _floe_template() -> tuple[np.ndarray, np.ndarray]:
         j = (i + 1) % k
         faces += [[2 * k, j, i], [2 * k + 1, k + i, k + j], [i, j, k + j], [i, k + j, k + i]]
     return v.astype(np.float32), np.asarray(faces, dtype=np.uint32)
+
+
+def impact_text(t_to_go: float, suffix: str = "") -> str:
+    """Label of a predicted impact: ``T-12 s`` (whole seconds to go, never negative)."""
+    return f"T-{max(0, math.ceil(t_to_go - 1e-9)):.0f} s{suffix}"
 
 
 def floe_scales(floes: list) -> np.ndarray:
@@ -175,11 +186,15 @@ class Scene:
                                              shaft_radius=0.4, head_radius=1.0,
                                              head_length=2.0, visible=False)
         self._n_thr = 0
-        self.impacts = sc.add_point_cloud("/vessel/impacts", np.zeros((1, 3)), RED,
+        self.pred_label = sc.add_label("/vessel/tau_p_label", "", visible=False,
+                                       anchor="bottom-center", font_screen_scale=0.8)
+        # Predicted impacts: points on the hull (BODY) and their "T-12 s" labels.
+        self.impacts = sc.add_point_cloud("/vessel/impacts", np.zeros((1, 3)), IMPACT,
                                           point_size=3.0, point_shape="circle",
                                           precision="float32", visible=False)
         self.impact_labels = [
-            sc.add_label(f"/vessel/impact_label/{i}", "", visible=False, anchor="bottom-left")
+            sc.add_label(f"/vessel/impact_label/{i}", "", visible=False, anchor="bottom-left",
+                         font_screen_scale=0.8)
             for i in range(IMPACT_LABELS)
         ]
 
@@ -209,18 +224,32 @@ class Scene:
         self._floe_pos = np.zeros((0, 3), np.float32)
         self._floe_vel = np.zeros((0, 3), np.float32)
         self._floe_t = 0.0
+        # The beam turns with the hull (BODY); between 2 Hz ice scenes it is turned at
+        # the radar's rate, so it sweeps smoothly at the 10 Hz state rate.
         self.radar = sc.add_line_segments("/vessel/radar", np.zeros((1, 2, 3)), RADAR,
                                           thickness=0.8, visible=False)
-        self.returns = sc.add_point_cloud("/returns", np.zeros((1, 3)), RADAR, point_size=2.0,
-                                          point_shape="circle", precision="float32",
-                                          visible=False)
-        self.track_vectors = sc.add_line_segments("/tracks", np.zeros((1, 2, 3)), TRACK,
-                                                  thickness=0.8, visible=False)
+        self.track_zone = sc.add_line_segments("/vessel/track_zone", circle_segments(1.0),
+                                               TRACK, thickness=0.3, visible=False)
+        self._beam: tuple[float, float, float, float] | None = None  # t, bearing, period, range
+        self._zone_r = float("nan")
+        self.returns = sc.add_point_cloud("/ice/returns", np.zeros((1, 3)), RADAR,
+                                          point_size=1.5, point_shape="circle",
+                                          precision="float32", visible=False)
+        self.track_points = sc.add_point_cloud("/ice/track_points", np.zeros((1, 3)), TRACK,
+                                               point_size=1.5, point_shape="square",
+                                               precision="float32", visible=False)
+        self.track_vectors = sc.add_arrows("/ice/tracks", np.zeros((1, 2, 3)), TRACK,
+                                           shaft_radius=0.3, head_radius=1.0,
+                                           head_length=2.5, visible=False)
+        self.impact_paths = sc.add_line_segments("/ice/impact_paths", np.zeros((1, 2, 3)),
+                                                 IMPACT, thickness=0.4, visible=False)
         self.track_labels = [
-            sc.add_label(f"/track_label/{i}", "", visible=False, anchor="bottom-left",
+            sc.add_label(f"/ice/track_label/{i}", "", visible=False, anchor="bottom-left",
                          font_screen_scale=0.7)
             for i in range(TRACK_LABELS)
         ]
+        self._label_cache: dict[int, tuple] = {}
+        self._impact_t: list[tuple[float, str]] = []  # (absolute time, suffix) per label
 
     # ------------------------------------------------------------ vessel
 
@@ -250,7 +279,14 @@ class Scene:
         self.arrow_pred.visible = active
         if active:
             self.arrow_pred.points = self._force_arrows(s.tau_p, z=-7.0)
+            f = math.hypot(s.tau_p[0], s.tau_p[1])
+            self._label(self.pred_label, f"predictive F_p {f / 1e3:.0f} kN",
+                        (self.hull.x_cg, 0.0, -14.0))
+        else:
+            self._hide(self.pred_label)
         self._update_thrusters(s)
+        self._update_beam(s.t)
+        self._update_countdown(s.t)
 
         self._trail = np.roll(self._trail, -1, axis=0)
         self._trail[-1] = (n, e, -0.3)
@@ -310,61 +346,137 @@ class Scene:
     def update_ice(self, ice: IceScene | None, s: VesselState | None) -> None:
         """New ice picture (2 Hz): floes, radar returns, tracks and predicted impacts."""
         if ice is None:
-            for node in (self.radar, self.returns, self.track_vectors, self.impacts):
+            for node in (self.radar, self.track_zone, self.returns, self.track_points,
+                         self.track_vectors, self.impact_paths, self.impacts):
                 node.visible = False
             if self.floes is not None:
                 self.floes.visible = False
             for lab in self.track_labels + self.impact_labels:
-                lab.visible = False
+                self._hide(lab)
+            self._beam = None
+            self._impact_t = []
             return
         self._set_floes(ice)
-        # Radar returns (NED points).
+        self._set_radar(ice, s)
+        self._set_tracks(ice, s)
+        self._set_impacts(ice, s)
+
+    def _set_radar(self, ice: IceScene, s: VesselState | None) -> None:
+        # Returns of the last turn of the beam (NED points), one point cloud.
         r = np.asarray(ice.returns, dtype=np.float32).reshape(-1, 2)
         if len(r):
-            self.returns.points = np.column_stack([r, np.full(len(r), -1.0, np.float32)])
+            self.returns.points = np.column_stack([r, np.full(len(r), Z_RETURNS, np.float32)])
             self.returns.visible = True
         else:
             self.returns.visible = False
-        # Radar beam in BODY (bearing from the bow).
-        b = ice.radar_bearing
+        rng = ice.radar_range if ice.radar_range > 0 else RADAR_RANGE
+        self._beam = (ice.t, ice.radar_bearing, ice.radar_period, rng)
+        self._update_beam(ice.t if s is None else max(s.t, ice.t))
+        if ice.track_range > 0:
+            if ice.track_range != self._zone_r:
+                self._zone_r = ice.track_range
+                self.track_zone.points = circle_segments(ice.track_range)
+            self.track_zone.visible = True
+        else:
+            self.track_zone.visible = False
+
+    def _update_beam(self, t: float) -> None:
+        """Point the beam where it is at simulation time ``t`` (turning clockwise)."""
+        if self._beam is None:
+            return
+        t0, b, period, rng = self._beam
+        if period > 0 and 0.0 <= t - t0 < 2.0 * period:
+            b += 2 * math.pi * (t - t0) / period
         self.radar.points = np.array(
-            [[[0.0, 0.0, -8.0], [RADAR_RANGE * math.cos(b), RADAR_RANGE * math.sin(b), -8.0]]]
-        )
+            [[[0.0, 0.0, Z_BEAM], [rng * math.cos(b), rng * math.sin(b), Z_BEAM]]])
         self.radar.visible = True
-        # Tracks: velocity vectors for all, ID labels for the first TRACK_LABELS.
+
+    def _set_tracks(self, ice: IceScene, s: VesselState | None) -> None:
         tr = ice.tracks
-        if tr:
-            seg = np.array([[[t.north, t.east, -1.5],
-                             [t.north + TRACK_VECTOR_SECONDS * t.v_north,
-                              t.east + TRACK_VECTOR_SECONDS * t.v_east, -1.5]] for t in tr])
-            self.track_vectors.points = seg
-            self.track_vectors.visible = True
-        else:
-            self.track_vectors.visible = False
-        for i, lab in enumerate(self.track_labels):
-            if i < len(tr):
-                t = tr[i]
-                lab.position = (t.north, t.east, -2.0)
-                lab.text = f"#{t.id} {math.hypot(t.v_north, t.v_east):.1f} m/s"
-                lab.visible = True
+        if not tr:
+            for node in (self.track_points, self.track_vectors):
+                node.visible = False
+            for lab in self.track_labels:
+                self._hide(lab)
+            return
+        a = np.array([[t.north, t.east, t.v_north, t.v_east] for t in tr], dtype=np.float32)
+        p0 = np.column_stack([a[:, :2], np.full(len(a), Z_TRACKS, np.float32)])
+        p1 = p0.copy()
+        p1[:, :2] += TRACK_VECTOR_SECONDS * a[:, 2:]
+        self.track_points.points = p0
+        self.track_points.visible = True
+        self.track_vectors.points = np.stack([p0, p1], axis=1)
+        self.track_vectors.visible = True
+        # ID labels for the tracks that will hit first, then the nearest ones.
+        here = np.array(s.eta[:2] if s is not None else (0.0, 0.0), dtype=np.float32)
+        dist = np.hypot(*(a[:, :2] - here).T)
+        t_hit = np.array([t.t_impact if math.isfinite(t.t_impact) else np.inf for t in tr])
+        order = np.lexsort((dist, t_hit))[:TRACK_LABELS]
+        for k, lab in enumerate(self.track_labels):
+            if k < len(order):
+                t = tr[int(order[k])]
+                self._label(lab, f"#{t.id} {math.hypot(t.v_north, t.v_east):.1f} m/s",
+                            (t.north, t.east, Z_TRACKS - 1.0))
             else:
-                lab.visible = False
-        # Predicted impacts, soonest first, in BODY.
-        hits = sorted((t for t in tr if math.isfinite(t.t_impact)), key=lambda t: t.t_impact)
-        if hits:
-            p = np.array([[t.impact_x, t.impact_y, -3.0] for t in hits], dtype=np.float32)
-            self.impacts.points = p
-            self.impacts.visible = True
+                self._hide(lab)
+
+    def _set_impacts(self, ice: IceScene, s: VesselState | None) -> None:
+        hits = sorted(ice.impacts, key=lambda i: i.t_impact)
+        self._impact_t = []
+        if not hits:
+            for node in (self.impacts, self.impact_paths):
+                node.visible = False
+            for lab in self.impact_labels:
+                self._hide(lab)
+            return
+        self.impacts.points = np.array([[i.x, i.y, Z_IMPACTS] for i in hits], np.float32)
+        self.impacts.visible = True
+        # Paths from each tracked point to its impact point (NED).
+        pos = {t.id: (t.north, t.east) for t in ice.tracks}
+        seg = [[[*pos[i.track_id], Z_TRACKS], [i.north, i.east, Z_TRACKS]]
+               for i in hits if i.track_id in pos]
+        if seg:
+            self.impact_paths.points = np.asarray(seg, dtype=np.float32)
+            self.impact_paths.visible = True
         else:
-            self.impacts.visible = False
-        for i, lab in enumerate(self.impact_labels):
-            if i < len(hits):
-                t = hits[i]
-                lab.position = (t.impact_x, t.impact_y, -4.0)
-                lab.text = f"#{t.id} impact in {t.t_impact:.0f} s"
-                lab.visible = True
+            self.impact_paths.visible = False
+        for k, lab in enumerate(self.impact_labels):
+            if k < len(hits):
+                i = hits[k]
+                suffix = f" #{i.track_id} {i.force / 1e3:.0f} kN" + (" · pulse" if i.planned
+                                                                     else "")
+                self._impact_t.append((ice.t + i.t_impact, suffix))
+                self._label(lab, impact_text(i.t_impact, suffix), (i.x, i.y, Z_IMPACTS - 1.0))
             else:
-                lab.visible = False
+                self._hide(lab)
+        if s is not None:
+            self._update_countdown(s.t)
+
+    def _update_countdown(self, t: float) -> None:
+        """Count the impact labels down at the state rate ("T-12 s")."""
+        for lab, (t_hit, suffix) in zip(self.impact_labels, self._impact_t, strict=False):
+            self._label(lab, impact_text(t_hit - t, suffix))
+
+    def _label(self, lab: viser.LabelHandle, text: str,
+               position: tuple[float, float, float] | None = None) -> None:
+        """Show a label; only props that changed go on the wire."""
+        key = id(lab)
+        old = self._label_cache.get(key, (None, None, False))
+        pos = old[1] if position is None else tuple(round(float(v), 2) for v in position)
+        if text != old[0]:
+            lab.text = text
+        if pos is not None and pos != old[1]:
+            lab.position = pos
+        if not old[2]:
+            lab.visible = True
+        self._label_cache[key] = (text, pos, True)
+
+    def _hide(self, lab: viser.LabelHandle) -> None:
+        key = id(lab)
+        old = self._label_cache.get(key)
+        if old is None or old[2]:
+            lab.visible = False
+            self._label_cache[key] = (old[0], old[1], False) if old else (None, None, False)
 
     def _set_floes(self, ice: IceScene) -> None:
         floes = ice.floes
@@ -387,20 +499,21 @@ class Scene:
             if self.floes is not None:
                 self.floes.visible = False
             return
-        if ids != self._floe_ids or self.floes is None:
-            # Only a change of the floe set re-creates the node; otherwise poses move.
-            if self.floes is not None:
-                self.floes.remove()
+        if self.floes is None:
             self.floes = self.server.scene.add_batched_meshes_simple(
                 "/ice/floes", self._floe_v, self._floe_f, batched_wxyzs=wxyz,
                 batched_positions=pos, batched_scales=floe_scales(floes),
                 batched_colors=ICE, lod="off", cast_shadow=False, receive_shadow=False,
                 flat_shading=True,
             )
-            self._floe_ids = ids
         else:
-            self.floes.batched_positions = pos
+            # The node is never re-created: a drifting field respawns floes (new ids) all
+            # the time, and the client resizes its instance buffers when the count changes.
+            if ids != self._floe_ids:
+                self.floes.batched_scales = floe_scales(floes)
             self.floes.batched_wxyzs = wxyz
+            self.floes.batched_positions = pos
+        self._floe_ids = ids
         self.floes.visible = True
 
     def extrapolate_ice(self, t: float) -> None:

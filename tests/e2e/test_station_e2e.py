@@ -110,6 +110,10 @@ def test_page_loads_with_scene(page, station) -> None:
     names = set(app.server.scene._handle_from_node_name)
     assert {"/vessel/hull", "/setpoint/ghost", "/sea", "/grid"} <= names
     _wait(lambda: "/ice/floes" in app.server.scene._handle_from_node_name, 10, "ice floes")
+    # Radar beam and returns, and the floe tracks (confirmed after three radar turns).
+    assert {"/vessel/radar", "/ice/returns", "/ice/tracks", "/vessel/impacts"} <= names
+    _wait(lambda: app.scene.radar.visible and app.scene.returns.visible
+          and app.scene.track_vectors.visible, 20, "radar returns and floe tracks")
     time.sleep(3.0)  # let swiftshader draw a few frames
     page.screenshot(path=str(ARTIFACTS / "station_load.png"))
     # Readouts arrive: simulated time in the header advances.
