@@ -35,7 +35,11 @@ import numpy as np
 
 from dpstation.control.allocation import allocate_nb, allocate_pinv_nb, extended_to_demand_nb
 from dpstation.control.pid import pid_force
-from dpstation.model.thrusters import tau_from_feedback_nb, thruster_step_lag_nb
+from dpstation.model.thrusters import (
+    KIND_AZIMUTH,
+    tau_from_feedback_nb,
+    thruster_step_lag_nb,
+)
 from dpstation.signal.filters import notch_tv_step_g
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
@@ -112,6 +116,7 @@ class Params(NamedTuple):
     pred_tau: np.ndarray  # (n, 3) predictive pulse (5.2)
     pred_t0: np.ndarray  # (n,) pulse start t_p
     pred_t1: np.ndarray  # (n,) pulse end t_I
+    pred_pre: np.ndarray  # (n,) azimuth pre-positioning lead before t_p [s] (0: off)
     aff_c: np.ndarray  # (n, 5) filter on tau_FF (Appendix D.3.2: low-pass or notch AFF)
     wf_enabled: np.ndarray  # (n,) 1 = a wave filter is configured
     wf_adaptive: np.ndarray  # (n,) 1 = notch follows the tracker, 0 = fixed w_fixed
@@ -405,7 +410,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     icev_on, icev_off = p.icev_on[i], p.icev_off[i]
     icev_phi, icev_chol, icev_c = p.icev_phi[i], p.icev_chol[i], p.icev_c[i]
     sine_amp, sine_w = p.sine_amp[i], p.sine_w[i]
-    pred_tau, pred_t0, pred_t1 = p.pred_tau[i], p.pred_t0[i], p.pred_t1[i]
+    pred_tau, pred_t0, pred_t1, pred_pre = (p.pred_tau[i], p.pred_t0[i], p.pred_t1[i],
+                                            p.pred_pre[i])
+    all_healthy = (1 << nthr) - 1
     wf_enabled, wf_adaptive, wf_selective = p.wf_enabled[i], p.wf_adaptive[i], p.wf_selective[i]
     wf_pre, wf_post, wf_w_fixed = p.wf_pre[i], p.wf_post[i], p.wf_w_fixed[i]
     wf_zeta, wf_q, wf_t_init, wf_track_input = (p.wf_zeta[i], p.wf_q[i], p.wf_t_init[i],
@@ -657,6 +664,25 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                                  ap.f_max, f_new)
             f_ext[:] = f_new
             extended_to_demand_nb(f_ext, thr_angle, thr_mask, dt, ap, thr_dforce, thr_dangle)
+            if pred_pre > 0.0 and pred_t0 - pred_pre <= t < pred_t1:
+                # Section 5.1 pre-positioning: from pred_pre before t_p until the impact,
+                # each azimuth turns toward its share of the predictive load (the weighted
+                # least-norm split of tau_p) and gives only the part of its allocated force
+                # along that angle; the allocation sees the turned angle next step.
+                for q in range(nthr):
+                    if ap.kind[q] != KIND_AZIMUTH or thr_mask[q] == 0.0:
+                        continue
+                    v = ap.var0[q]
+                    px = 0.0
+                    py = 0.0
+                    for j in range(3):
+                        px += ap.pinv[all_healthy, v, j] * pred_tau[j]
+                        py += ap.pinv[all_healthy, v + 1, j] * pred_tau[j]
+                    if px * px + py * py > 0.0:
+                        a_p = math.atan2(py, px)
+                        thr_dangle[q] = a_p
+                        thr_dforce[q] = max(0.0, f_ext[v] * math.cos(a_p)
+                                            + f_ext[v + 1] * math.sin(a_p))
             thruster_step_lag_nb(thr_force, thr_angle, thr_sign, thr_dwell, thr_dforce,
                                  thr_dangle, thr_mask, tp, dt, thr_lag, force_new, angle_new,
                                  sign_new, dwell_new)

@@ -181,6 +181,7 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
         icev_phi=iphi, icev_chol=ichol, icev_c=ic,
         sine_amp=np.array(s.sine.amplitude), sine_w=np.array(s.sine.w),
         pred_tau=pred, pred_t0=np.array(pred_t0), pred_t1=np.array(pred_t1),
+        pred_pre=np.array(pr.preposition if pr.enabled else 0.0),
         aff_c=aff_c,
         wf_enabled=np.array(0.0 if wf.mode == "off" else 1.0),
         wf_adaptive=np.array(1.0 if wf.mode in ("adaptive", "selective") else 0.0),

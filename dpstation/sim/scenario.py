@@ -190,6 +190,8 @@ class PredictiveSpec:
     gamma_t: float = _f(2.5, ge=0, doc="t_p = t_I - gamma_t [s]")
     gamma_f: float = _f(2.25, ge=0, doc="F_p = gamma_f F_I")
     moment_threshold: float = _f(0.0, ge=0, doc="withhold N_p when |N_p| below this [N m]")
+    preposition: float = _f(0.0, ge=0, doc="thrusters: turn the azimuth toward the "
+                            "predicted load this long before t_p [s] (Section 5.1; 0 off)")
 
 
 @dataclass(frozen=True)

@@ -49,3 +49,31 @@ def test_failed_thruster_gets_no_thrust_and_allocation_redistributes():
     # impact itself did
     dev = np.hypot(log[:, 1], log[:, 2])
     assert dev[t > 150.0].max() < intact.max_pos_error[0]
+
+
+def test_azimuth_pre_positioning_improves_the_predictive_pulse():
+    """Section 5.1: thrusters need seconds to turn. With the per-thruster model the pulse
+    (5.9) alone finds the bow azimuth pointing the wrong way; turned toward its share of
+    the predicted load 10 s before t_p, every DOF's ISE drops, and predictive + pre-
+    positioning beats AFF alone in position (docs/allocation.md has the numbers)."""
+    scn = load_scenario(SCENARIOS / "mt_preposition.toml")
+    r = simulate(rows_for(scn))
+    names = r.names()
+    aff, pulse, pre = (names.index(n) for n in ("AFF", "AFF+P", "AFF+P+pre"))
+    assert not r.diverged.any()
+    assert (r.ise[pre] < r.ise[pulse]).all(), (r.ise[pre], r.ise[pulse])
+    assert r.ise[pre, :2].sum() < 0.5 * r.ise[aff, :2].sum()
+    assert r.max_pos_error[pre] < r.max_pos_error[aff]
+
+
+def test_pre_positioning_without_predictive_changes_nothing():
+    scn = load_scenario(SCENARIOS / "mt_preposition.toml", ["duration=150"])
+    base = [r for r in rows_for(scn) if r.strategy.name == "AFF"]
+    import dataclasses
+
+    st = base[0].strategy
+    off = dataclasses.replace(st, name="AFF-pre-off", predictive=dataclasses.replace(
+        st.predictive, enabled=False, preposition=10.0))
+    a = simulate(base, log=True)
+    b = simulate([dataclasses.replace(base[0], strategy=off)], log=True)
+    assert np.array_equal(a.log, b.log, equal_nan=True)
