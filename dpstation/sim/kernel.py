@@ -447,6 +447,10 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     r_slot = (k0 - delay) % nbuf
     if s.diverged[i] != 0:
         nsteps = 0
+    # per-step outputs kept in registers, written back once after the time loop
+    max_pos = s.max_pos[i]
+    on = s.wf_on[i]
+    wf_reason = s.wf_reason[i]
     for kk in range(nsteps):
         k = k0 + kk
         t = k * dt
@@ -537,10 +541,10 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             sw = selective_step(sel, sel_cfg, acc_m[:2], tau, t, dt)
             if wf_selective != 0:
                 on = sw
-                s.wf_reason[i] = selective_reason(sel)
+                wf_reason = selective_reason(sel)
             else:
                 on = 1.0 if t >= wf_t_init else 0.0
-                s.wf_reason[i] = 0 if on > 0.0 else 1
+                wf_reason = 0 if on > 0.0 else 1
             g = on * wf_pre
             for j in range(3):
                 w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
@@ -552,8 +556,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     e[j] = g * ef + (1.0 - g) * e[j]
                     nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
         else:
-            s.wf_reason[i] = 3
-        s.wf_on[i] = on
+            wf_reason = 3
         pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, tau_pid)
         # AFF (4.2)/(7.1) from the delayed IMU sample
         dslot = buf[r_slot]
@@ -603,8 +606,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             hp = biquad_step(iso_c, iso_z[j], tau[j])
             iso[j] += hp * hp * dt
         pos = np.sqrt(en * en + ee * ee)
-        if pos > s.max_pos[i]:
-            s.max_pos[i] = pos
+        if pos > max_pos:
+            max_pos = pos
         # log before the state moves on
         if nlog > 0 and kk % log_every == 0:
             r = kk // log_every
@@ -620,8 +623,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     row[16 + j] = tau_env[j]
                     row[19 + j] = tau_ff[j]
                     row[22 + j] = tau_p[j]
-                row[25] = s.wf_on[i]
-                row[26] = s.wf_reason[i]
+                row[25] = on
+                row[26] = wf_reason
                 row[27] = omega_hat[0]
                 row[28] = sel[S_JERK]
                 row[29] = sel[S_JERK + 1]
@@ -631,10 +634,6 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     if thr_mask[q] == 0.0:
                         failed += 1 << q
                 row[35] = failed
-        for j in range(3):
-            s.tau_c[i, j] = tau_c[j]
-            s.tau_env[i, j] = tau_env[j]
-            s.tau_ff[i, j] = tau_ff[j]
         # integrator (4.5), forward Euler at the control rate
         for j in range(3):
             z[j] += e[j] * dt
@@ -735,3 +734,11 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             break
     s.rng[i] = rs
     s.rng_sens[i] = rsn
+    s.max_pos[i] = max_pos
+    if nsteps > 0:  # the last step's values, for display
+        s.wf_on[i] = on
+        s.wf_reason[i] = wf_reason
+        for j in range(3):
+            s.tau_c[i, j] = tau_c[j]
+            s.tau_env[i, j] = tau_env[j]
+            s.tau_ff[i, j] = tau_ff[j]
