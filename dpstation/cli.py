@@ -11,7 +11,7 @@ from dpstation.sim.scenario import ScenarioError
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from dpstation.reports.case_study import run_scenario, write_json
-    from dpstation.sim.metrics import format_ratio_table
+    from dpstation.sim.metrics import format_position_ise, format_ratio_table
     from dpstation.sim.scenario import load_scenario
 
     scn = load_scenario(args.scenario, args.set or [])
@@ -19,6 +19,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = run_scenario(scn, out_dir, progress=not args.quiet)
     print(f"{scn.title}  ({scn.duration:g} s, dt {scn.dt:g} s, seed {scn.seed})")
     print(format_ratio_table(out.metrics, scn.baseline))
+    print(format_position_ise(out.metrics, scn.baseline))
     print(f"wrote {len(out.files)} files to {out_dir}")
     if args.json:
         write_json(Path(args.json), out)

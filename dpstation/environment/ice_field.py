@@ -278,12 +278,21 @@ class IceField:
         self._contact_impulses = np.zeros((0, 2))
         self.last_load_uncapped = np.zeros(3)
         self._backlog = np.zeros(3)  # impulse above the load cap still to deliver [N s]
+        # Per-floe contact record (for evaluation): impulse on the hull [N s], NED, summed
+        # over the run, and the time of the first contact [s], keyed by floe id.
+        self._impulse_by_floe: dict[int, np.ndarray] = {}
+        self._first_contact: dict[int, float] = {}
+        # impulse of the first contact episode (until the first step without contact)
+        self._first_impulse: dict[int, np.ndarray] = {}
+        self._open_first: set[int] = set()
+        self._touching: set[int] = set()
 
         # Floe registry, one slot per floe body (bodies are never removed).
         self._bodies: list[pymunk.Body] = []
         self._shapes: list[pymunk.Poly | None] = []
         self._local: list[np.ndarray] = []
         self._ids: list[int] = []
+        self._slot_of_shape: dict[pymunk.Shape, int] = {}
         self._next_id = 0
         self._parked: set[int] = set()
         self._generate()
@@ -361,6 +370,7 @@ class IceField:
         self.space.add(body, shape)
         self._bodies.append(body)
         self._shapes.append(shape)
+        self._slot_of_shape[shape] = len(self._shapes) - 1
         self._local.append(local)
         self._ids.append(self._next_id)
         self._next_id += 1
@@ -389,6 +399,36 @@ class IceField:
         body.velocity = (float(v[0]), float(v[1]))
         self._register(body, shape, local)
         return self._ids[-1]
+
+    def clear_around(self, floe_id: int, keep: tuple[int, ...] = ()) -> int:
+        """Move the floes that overlap floe ``floe_id`` to the upstream edge; return how many.
+
+        For scripted floes added after the field was generated (``add_floe`` does not look
+        for room): the background floes in their way are respawned as if they had drifted
+        out (new ids, random places on the upstream edge). Floes in ``keep`` (the other
+        scripted ones) are never moved: overlapping one of them is a ValueError, as is
+        overlapping the hull.
+        """
+        i = self._ids.index(floe_id)
+        shape = self._shapes[i]
+        if shape is None:
+            return 0
+        shape.cache_bb()
+        hit = set()
+        for info in self.space.shape_query(shape):
+            if info.shape is shape:
+                continue
+            if info.shape is self._hull_shape:
+                raise ValueError(f"floe {floe_id} overlaps the hull")
+            j = self._slot_of_shape.get(info.shape)
+            if j is None:
+                continue
+            if self._ids[j] in keep:
+                raise ValueError(f"floes {floe_id} and {self._ids[j]} overlap")
+            hit.add(j)
+        for j in sorted(hit):
+            self._respawn(j, -self.cfg.domain_half_size, 0.0)
+        return len(hit)
 
     # ------------------------------------------------------------- stepping
     def set_vessel_pose(self, eta: np.ndarray, nu: np.ndarray) -> None:
@@ -422,12 +462,18 @@ class IceField:
 
     def _slot_of(self, ids: np.ndarray) -> np.ndarray:
         """Slot index of each record (-1 for the hull)."""
-        slot_ids = np.array([b.id for b in self._bodies], dtype=np.uintp)
-        order = np.argsort(slot_ids)
-        pos = np.searchsorted(slot_ids[order], ids)
+        if getattr(self, "_order_n", -1) != len(self._bodies):
+            # bodies are never removed, so the sorted id table changes only when one is added
+            slot_ids = np.array([b.id for b in self._bodies], dtype=np.uintp)
+            self._order = np.argsort(slot_ids)
+            self._sorted_ids = slot_ids[self._order]
+            self._hull_id = self._hull_body.id
+            self._order_n = len(self._bodies)
+        order = self._order
+        pos = np.searchsorted(self._sorted_ids, ids)
         pos = np.clip(pos, 0, max(len(order) - 1, 0))
         out = order[pos] if len(order) else np.zeros(len(ids), dtype=np.int64)
-        return np.where(ids == self._hull_body.id, -1, out)
+        return np.where(ids == self._hull_id, -1, out)
 
     def _drag(self, rec: np.ndarray, slots: np.ndarray, dt: float) -> np.ndarray:
         """Exact solution over ``dt`` of quadratic drag toward the drift velocity.
@@ -505,10 +551,13 @@ class IceField:
             w1 = hb.angular_velocity
             imp += _HULL_MASS * (v1 - v0)
             ang += hb.moment * (w1 - w0)
+            self._account_contacts()
             # Keep the hull on its prescribed motion for the next substep.
             hb.velocity = tuple(v0)
             hb.angular_velocity = w0
         self.t += dt
+        self._open_first &= self._touching  # a first episode ends at a step without contact
+        self._touching = set()
         self._record_contacts()
         self._recycle()
         psi = float(eta[2])
@@ -526,6 +575,48 @@ class IceField:
         out = np.clip(total / dt, -cap, cap)
         self._backlog = total - out * dt
         return out
+
+    def _account_contacts(self) -> None:
+        """Add this substep's contact impulse on the hull to the record of each floe."""
+        hs = self._hull_shape
+        slots = self._slot_of_shape
+
+        def visit(arb: pymunk.Arbiter) -> None:
+            a, b = arb.shapes
+            i = slots.get(b if a is hs else a)
+            if i is None:
+                return
+            j = arb.total_impulse
+            fid = self._ids[i]
+            acc = self._impulse_by_floe.get(fid)
+            if acc is None:
+                acc = self._impulse_by_floe[fid] = np.zeros(2)
+                self._first_contact[fid] = self.t
+                self._first_impulse[fid] = np.zeros(2)
+                self._open_first.add(fid)
+            acc += (j.x, j.y)
+            if fid in self._open_first:
+                self._first_impulse[fid] += (j.x, j.y)
+            self._touching.add(fid)
+
+        self._hull_body.each_arbiter(visit)
+
+    def contact_record(self) -> tuple[dict[int, np.ndarray], dict[int, float],
+                                      dict[int, np.ndarray]]:
+        """Per-floe contact record since the start (for evaluating impact predictions).
+
+        Returns
+        -------
+        impulse : {floe id: (2,) NED impulse the floe gave the hull [N s]}, all contacts,
+            raw (before the load cap spreads it over later steps; summed over floes it is
+            the delivered impulse).
+        first_contact : {floe id: start time of the step of its first contact [s]}.
+        first_impulse : {floe id: (2,) NED impulse of its first contact episode, up to the
+            first step without contact [N s]} (re-contacts and resting pressure excluded).
+        """
+        return ({k: v.copy() for k, v in self._impulse_by_floe.items()},
+                dict(self._first_contact),
+                {k: v.copy() for k, v in self._first_impulse.items()})
 
     def _record_contacts(self) -> None:
         pts: list[tuple[float, float]] = []
@@ -591,10 +682,13 @@ class IceField:
             cand = self._make_shape(body, self._local[i])
             if not self._overlaps(cand):
                 self.space.add(cand)
+                self._slot_of_shape.pop(self._shapes[i], None)
                 self._shapes[i] = cand
+                self._slot_of_shape[cand] = i
                 self._parked.discard(i)
                 return
         # No room now: park the floe without a shape far away, retry next step.
+        self._slot_of_shape.pop(self._shapes[i], None)
         self._shapes[i] = None
         self._parked.add(i)
         body.position = self._to_ned(-3 * L, 0.0)

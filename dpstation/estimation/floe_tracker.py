@@ -32,7 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from dpstation.sensors.radar import Detections
+from dpstation.environment.ice_field import FloeSnapshot
+from dpstation.sensors.radar import Detections, closest_points
 
 _BIG = 1.0e9
 
@@ -144,6 +145,44 @@ def measurement_cov(det: Detections, cfg: TrackerConfig) -> np.ndarray:
     d[:, 0, 0] = cfg.sigma_range**2
     d[:, 1, 1] = (det.range * cfg.sigma_bearing) ** 2
     return rot @ d @ np.swapaxes(rot, -1, -2) + cfg.sigma_min**2 * np.eye(2)
+
+
+def refer_to_centroids(det: Detections, floes: FloeSnapshot) -> Detections:
+    """Refer each radar fix from the floe's closest point to its centroid.
+
+    The radar sees the point of a floe nearest to it (Section 5.2), and that point slides
+    along the outline as the floe moves: a track of it has a biased velocity (for a 50 m
+    floe passing abeam, 0.17 m/s across and 0.07 m/s along a 0.5 m/s drift), which
+    delays the predicted impact and skews its direction. With the outline known from the
+    ice observation system (Section 5.1), the fix is moved by the outline's offset from
+    closest point to centroid: ``z = p_meas + (c_j - q_j)``, where ``q_j`` is the closest
+    point of floe j's observed outline to the radar and j the floe whose ``q_j`` lies
+    nearest to the fix (the association uses geometry, not ``truth_id``). The radar noise
+    stays in ``z``; the measurement covariance is still that of the range/bearing fix.
+
+    Parameters
+    ----------
+    det : detections of one radar step (one radar position).
+    floes : the observed floes at the time of the detections.
+
+    Returns
+    -------
+    Detections with ``position`` replaced by the centroid fixes (other fields unchanged).
+    """
+    if not len(det) or not len(floes.ids):
+        return det
+    pos = det.position.copy()
+    rp = det.radar_position
+    groups = [rp[:1]] if np.all(rp == rp[0]) else np.unique(rp, axis=0)  # one radar step: one
+    for r0 in groups:
+        r0 = r0.reshape(2)
+        rows = np.flatnonzero(np.all(rp == r0, axis=1))
+        q = closest_points(floes.vertices, floes.n_vertices, r0)
+        d2 = np.sum((pos[rows, None, :] - q[None, :, :]) ** 2, axis=-1)
+        j = np.argmin(d2, axis=1)
+        pos[rows] += floes.positions[j] - q[j]
+    return Detections(det.t, det.range, det.bearing, pos, det.radar_position, det.scan,
+                      det.truth_id)
 
 
 def tracker_update(

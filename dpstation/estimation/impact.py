@@ -485,3 +485,206 @@ def alpha_from_estimates(estimate: np.ndarray, actual: np.ndarray, k: float = 2.
     """``alpha = k * std(F_est / F_true - 1)``, the uncertainty of Eq. (5.10) from data."""
     rel = np.asarray(estimate, dtype=float) / np.asarray(actual, dtype=float) - 1.0
     return float(k * np.std(rel))
+
+
+# --- contact of a whole floe outline and its impulse (tracked mode) ------------------------
+
+
+def polygon_centroid(vertices: np.ndarray) -> np.ndarray:
+    """Area centroid of a simple (k, 2) polygon [m] (shoelace form)."""
+    v = np.asarray(vertices, dtype=float)
+    x, y = v[:, 0], v[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cr = x * yn - xn * y
+    a = 0.5 * np.sum(cr)
+    return np.array([np.sum((x + xn) * cr), np.sum((y + yn) * cr)]) / (6.0 * a)
+
+
+def polygon_inertia(vertices: np.ndarray, mass: float) -> float:
+    """Polar moment of inertia of a uniform plate about its centroid [kg m^2].
+
+    ``I_O = m sum_i c_i (x_i^2 + x_i x_{i+1} + x_{i+1}^2 + y_i^2 + y_i y_{i+1} + y_{i+1}^2)
+    / (6 sum_i c_i)`` with ``c_i = x_i y_{i+1} - x_{i+1} y_i`` is the moment about the
+    origin; the parallel-axis theorem gives ``I = I_O - m |c|^2`` about the centroid c.
+
+    Parameters
+    ----------
+    vertices : (k, 2) simple polygon, either orientation [m].
+    mass : plate mass [kg].
+    """
+    v = np.asarray(vertices, dtype=float)
+    x, y = v[:, 0], v[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cr = x * yn - xn * y
+    i_o = mass * np.sum(cr * (x * x + x * xn + xn * xn + y * y + y * yn + yn * yn)) / (
+        6.0 * np.sum(cr))
+    c = polygon_centroid(v)
+    return float(i_o - mass * (c @ c))
+
+
+def _outward_normals(q: np.ndarray, q_end: np.ndarray) -> np.ndarray:
+    """Unit outward normals of the edges of a polygon with positive shoelace area."""
+    e = q_end - q
+    n = np.column_stack([e[:, 1], -e[:, 0]])
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def _ray_entry(p: np.ndarray, v: np.ndarray, q: np.ndarray, q_end: np.ndarray):
+    """Entry of the rays ``p + s v`` (s >= 0) into a convex polygon (half-plane clipping).
+
+    The same clipping as :func:`predict_impacts_body`, for any convex polygon with
+    positive shoelace area given by its edges ``q -> q_end``.
+
+    Returns
+    -------
+    hit : (n,) bool; s_in : (n,) entry time [s] (inf for misses); edge : (n,) entry edge.
+    """
+    n_k = _outward_normals(q, q_end)
+    num = n_k[None, :, 0] * (q[None, :, 0] - p[:, None, 0]) + n_k[None, :, 1] * (
+        q[None, :, 1] - p[:, None, 1])
+    den = n_k[None, :, 0] * v[:, None, 0] + n_k[None, :, 1] * v[:, None, 1]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s_k = num / den
+    blocked = np.any((den == 0) & (num < 0), axis=1)
+    s_in_k = np.where(den < 0, s_k, -np.inf)
+    edge = np.argmax(s_in_k, axis=1)
+    s_in = s_in_k[np.arange(len(p)), edge]
+    s_out = np.min(np.where(den > 0, s_k, np.inf), axis=1)
+    hit = ~blocked & np.isfinite(s_in) & (s_in >= 0) & (s_in <= s_out)
+    return hit, np.where(hit, s_in, np.inf), edge
+
+
+@dataclass(frozen=True)
+class ContactPrediction:
+    """First contact of a floe outline translating relative to the hull, BODY frame.
+
+    Attributes
+    ----------
+    hit : the outlines touch in the future.
+    t_contact : time to the first contact [s] (inf if no hit).
+    point : (2,) BODY contact point at the contact [m].
+    normal : (2,) unit direction in which the floe pushes the hull (the contact normal,
+        into the hull) [-].
+    u_normal : approach speed along ``normal`` (> 0) [m/s].
+    r_cg : (2,) lever arm of the contact point about CG, ``[x - x_g, y]`` [m] (5.6).
+    r_floe : (2,) contact point relative to the floe centroid at the contact [m].
+    hull_vertex : True when a hull corner meets a floe edge (the normal is then the floe
+        edge's), False when a floe corner meets a hull edge (the hull edge's normal).
+    touching : the outlines already overlap or lie within ``tol`` of each other (a floe
+        corner within ``tol`` of the hull's inside, or a hull corner of the floe's); the
+        straight-line prediction then says nothing more (``hit`` is False).
+    """
+
+    hit: bool
+    t_contact: float
+    point: np.ndarray
+    normal: np.ndarray
+    u_normal: float
+    r_cg: np.ndarray
+    r_floe: np.ndarray
+    hull_vertex: bool
+    touching: bool = False
+
+
+def _max_separation(p: np.ndarray, q: np.ndarray, q_end: np.ndarray) -> np.ndarray:
+    """``max_k n_k . (p - q_k)`` per point: < 0 inside the convex polygon, and a lower
+    bound on the distance outside it (exact when an edge, not a corner, is nearest)."""
+    n_k = _outward_normals(q, q_end)
+    return np.max(n_k[None, :, 0] * (p[:, None, 0] - q[None, :, 0])
+                  + n_k[None, :, 1] * (p[:, None, 1] - q[None, :, 1]), axis=1)
+
+
+def floe_contact(
+    floe_body: np.ndarray, v_body: np.ndarray, hull: HullGeometry,
+    centroid: np.ndarray | None = None, tol: float = 0.0,
+) -> ContactPrediction:
+    """First contact of a convex floe outline moving straight relative to the hull.
+
+    Two convex polygons in relative translation first touch where a corner of one
+    reaches an edge of the other (the swept-polygon time of impact). So Algorithm 5.2.1's
+    ray is cast twice: from every floe corner with velocity ``v`` into the hull
+    (:func:`predict_impacts_body`, the hull edge's normal), and from every hull corner
+    with ``-v`` into the floe (the floe edge's normal, e.g. the bow tip or a shoulder
+    striking a floe's side). The earliest of all gives the contact; its normal is the
+    direction of the contact impulse of a frictionless rigid contact.
+
+    Parameters
+    ----------
+    floe_body : (k, 2) floe outline in BODY, convex, positive shoelace area [m].
+    v_body : (2,) floe velocity relative to the vessel, BODY [m/s].
+    hull : hull geometry.
+    centroid : (2,) floe centroid in BODY; default the outline's area centroid.
+    tol : a floe within this distance of the hull counts as ``touching`` [m] (e.g. the
+        position error of a radar track).
+
+    Returns
+    -------
+    ContactPrediction
+    """
+    f = np.asarray(floe_body, dtype=float)
+    v = np.asarray(v_body, dtype=float).reshape(2)
+    c = polygon_centroid(f) if centroid is None else np.asarray(centroid, dtype=float)
+    q, q_end = edges(hull)
+    f_end = np.roll(f, -1, axis=0)
+    touching = bool(min(np.min(_max_separation(f, q, q_end)),
+                        np.min(_max_separation(q, f, f_end))) <= tol)
+    none = ContactPrediction(False, np.inf, np.full(2, np.nan), np.full(2, np.nan), np.nan,
+                             np.full(2, np.nan), np.full(2, np.nan), False, touching)
+    if touching or not np.any(v):
+        return none
+    # (a) floe corners into hull edges
+    pa = predict_impacts_body(f, v, hull)
+    ta = np.where(pa.hit, pa.t_impact, np.inf)
+    # (b) hull corners into floe edges (relative motion -v)
+    hit_b, tb, edge_b = _ray_entry(q, np.broadcast_to(-v, q.shape), f, f_end)
+    ia, ib = int(np.argmin(ta)), int(np.argmin(tb))
+    if not (np.isfinite(ta[ia]) or np.isfinite(tb[ib])):
+        return none
+    if ta[ia] <= tb[ib]:
+        s, point, normal, hv = float(ta[ia]), pa.p_impact[ia], -pa.normal[ia], False
+    else:
+        s, point, hv = float(tb[ib]), q[ib].copy(), True
+        normal = _outward_normals(f, f_end)[edge_b[ib]]
+    return ContactPrediction(
+        hit=True, t_contact=s, point=point, normal=normal, u_normal=float(v @ normal),
+        r_cg=point - np.array([hull.x_cg, 0.0]), r_floe=point - (c + s * v), hull_vertex=hv,
+    )
+
+
+def contact_impulse(
+    floe_mass: float, floe_inertia: float, r_floe: np.ndarray, normal: np.ndarray,
+    u_normal: float, restitution: float,
+) -> float:
+    """Normal impulse of a rigid floe striking an immovable hull [N s].
+
+    Newton's impact law with restitution ``e`` at one contact point (the impulse of the
+    rigid-body solver the ice field uses, Chipmunk's normal impulse with the hull's
+    inverse mass and inertia zero):
+
+    ``J = (1 + e) u_n m_n``,  ``1 / m_n = 1 / m + (r_f x n)^2 / I``
+
+    with ``u_n`` the approach speed along the contact normal ``n``, ``r_f`` the contact
+    point relative to the floe centroid and ``I`` the floe's polar inertia: a floe struck
+    off its centre turns away and gives less impulse. The hull is immovable in the ice
+    field (``environment.ice_field``), so no vessel mass enters; ``e`` is the field's pair
+    restitution (0.1, anchors.md). There is no added mass, no crushing and no friction
+    (the field's 0.05 ice-hull friction changes ``J`` by well under 1 %).
+
+    Parameters
+    ----------
+    floe_mass : [kg]; floe_inertia : polar inertia about the centroid [kg m^2].
+    r_floe : (2,) contact point relative to the floe centroid [m].
+    normal : (2,) unit contact normal [-]; u_normal : approach speed along it [m/s].
+    restitution : coefficient of restitution e in [0, 1].
+
+    Returns
+    -------
+    J >= 0 [N s] (zero for a separating contact).
+    """
+    if not 0.0 <= restitution <= 1.0:
+        raise ValueError("restitution must lie in [0, 1]")
+    r = np.asarray(r_floe, dtype=float)
+    n = np.asarray(normal, dtype=float)
+    rxn = float(r[0] * n[1] - r[1] * n[0])
+    m_n = 1.0 / (1.0 / floe_mass + rxn * rxn / floe_inertia)
+    return (1.0 + restitution) * max(float(u_normal), 0.0) * m_n

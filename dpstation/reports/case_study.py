@@ -59,9 +59,15 @@ def run_scenario(scenario: Scenario, out_dir: Path | None, *, progress: bool = F
     """Run every strategy of ``scenario`` as one batch; write logs and figures to ``out_dir``."""
     rows = rows_for(scenario)
     nsteps = int(round(scenario.duration / scenario.dt))
-    bar, cb = _progress_bar(nsteps, scenario.name, progress)
+    tracked = scenario.ice.field.enabled
+    bar, cb = _progress_bar(nsteps * (len(rows) if tracked else 1), scenario.name, progress)
     try:
-        result = simulate(rows, log=out_dir is not None, progress=cb)
+        if tracked:  # a pymunk ice field: one stateful run per strategy (sim.tracked)
+            from dpstation.sim.tracked import run_tracked_rows
+
+            result, _ = run_tracked_rows(rows, progress=cb, log=out_dir is not None)
+        else:
+            result = simulate(rows, log=out_dir is not None, progress=cb)
     finally:
         if bar is not None:
             bar.close()

@@ -128,7 +128,7 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
     iphi, ichol, ic = discrete_ice_noise(vi.bandwidth, dt)
     # predictive pulse (5.9), oracle mode: the impact of ice.step is known
     pr = st.predictive
-    if pr.enabled and si.enabled:
+    if pr.enabled and pr.mode == "oracle" and si.enabled:
         pred = -impact_force(pr.gamma_f * si.force, si.angle_deg * DEG, si.point)
         if abs(pred[2]) < pr.moment_threshold:
             pred[2] = 0.0  # Section 5.4.2: withhold a small predicted moment

@@ -61,3 +61,14 @@ def format_ratio_table(metrics: list[StrategyMetrics], baseline: str) -> str:
                  + " | " + " | ".join(f"{v:.4g}" for v in base.iso)
                  + f" | {base.max_pos_error:.3g} |")
     return "\n".join(lines)
+
+
+def format_position_ise(metrics: list[StrategyMetrics], baseline: str) -> str:
+    """One line: position ISE (surge + sway, (7.2) summed over x and y) per strategy and its
+    ratio to ``baseline``."""
+    base = next(m for m in metrics if m.name == baseline)
+    b = base.ise[0] + base.ise[1]
+    parts = [f"{m.name} {m.ise[0] + m.ise[1]:.4g}"
+             + ("" if m.name == baseline else f" ({(m.ise[0] + m.ise[1]) / b:.3f})")
+             for m in metrics]
+    return f"position ISE x + y [m^2 s] (ratio to {baseline}): " + ", ".join(parts)

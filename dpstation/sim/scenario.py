@@ -99,9 +99,39 @@ class VaryingIceSpec:
 
 
 @dataclass(frozen=True)
+class FloeSpec:
+    """A floe placed on purpose (e.g. on collision course): a regular polygon of equal area."""
+
+    north: float = _f(None, doc="NED centroid [m]")
+    east: float = _f(None, doc="NED centroid [m]")
+    diameter: float = _f(None, gt=0, doc="diameter of the circle of equal area [m]")
+    v_north: float = _f(0.0, doc="NED velocity [m/s]")
+    v_east: float = _f(0.0, doc="NED velocity [m/s]")
+    sides: int = _f(8, ge=3, doc="number of corners")
+    heading_deg: float = _f(0.0, doc="floe angle, clockwise from north [deg]")
+
+
+@dataclass(frozen=True)
+class IceFieldSpec:
+    """Drifting pymunk ice field around the vessel (docs/ice_field.md); tracked mode."""
+
+    enabled: bool = _f(False)
+    concentration: float = _f(0.02, ge=0, le=0.6, doc="background ice area fraction")
+    diameter_mean: float = _f(20.0, gt=0, doc="log-normal floe size, mean [m]")
+    diameter_std: float = _f(10.0, ge=0, doc="log-normal floe size, std [m]")
+    diameter_min: float = _f(4.0, gt=0, doc="[m]")
+    diameter_max: float = _f(80.0, gt=0, doc="[m]")
+    drift_speed: float = _f(0.5, ge=0, doc="ice drift speed [m/s]")
+    drift_direction_deg: float = _f(180.0, doc="direction the ice moves toward [deg]")
+    domain_half_size: float = _f(250.0, gt=0, doc="[m]")
+    floes: tuple[FloeSpec, ...] = _f(())
+
+
+@dataclass(frozen=True)
 class IceSpec:
     step: StepIceSpec = _f(StepIceSpec())
     varying: VaryingIceSpec = _f(VaryingIceSpec())
+    field: IceFieldSpec = _f(IceFieldSpec())
 
 
 @dataclass(frozen=True)
@@ -184,14 +214,27 @@ class AFBSpec:
 
 @dataclass(frozen=True)
 class PredictiveSpec:
-    """Predictive pulse (5.9) in the thesis' oracle mode: the impact of ``ice.step`` is known."""
+    """Predictive feedforward (Chapter 5).
+
+    ``mode = "oracle"``: the pulse (5.9) against the known impact of ``ice.step``.
+    ``mode = "tracked"``: impacts predicted by the radar -> tracker -> Algorithm 5.2.1
+    chain in the ``ice.field`` (``sim.tracked``), with the single pulse (5.9)
+    (``shape = "pulse"``, F_p = gamma_f F_I) or the impulse-neutral pulse pair
+    (``shape = "pair"``, amplitude gamma_f times the first-moment law of
+    ``control.predictive``; gamma_t is then the half length).
+    """
 
     enabled: bool = _f(False)
+    mode: str = _f("oracle", choices=("oracle", "tracked"))
+    shape: str = _f("pulse", choices=("pulse", "pair"), doc="tracked mode: (5.9) or the pair")
     gamma_t: float = _f(2.5, ge=0, doc="t_p = t_I - gamma_t [s]")
     gamma_f: float = _f(2.25, ge=0, doc="F_p = gamma_f F_I")
     moment_threshold: float = _f(0.0, ge=0, doc="withhold N_p when |N_p| below this [N m]")
     preposition: float = _f(0.0, ge=0, doc="thrusters: turn the azimuth toward the "
                             "predicted load this long before t_p [s] (Section 5.1; 0 off)")
+    min_impulse: float = _f(0.0, ge=0, doc="tracked: act on floes predicted to give J >= it [N s]")
+    horizon: float = _f(30.0, gt=0, doc="tracked: impacts further ahead are not acted on [s]")
+    mass_error: float = _f(0.0, gt=-1, doc="tracked: relative error of the observed floe mass")
 
 
 @dataclass(frozen=True)
@@ -330,6 +373,16 @@ def _validate(s: Scenario) -> None:
         raise ScenarioError(f"baseline: {s.baseline!r} is not one of the strategies {names}")
     if s.log_interval < s.dt:
         raise ScenarioError("log_interval: must be >= dt")
+    for st in s.strategies:
+        if st.predictive.enabled and st.predictive.mode == "tracked" and not s.ice.field.enabled:
+            raise ScenarioError(f"strategies.{st.name}.predictive.mode: 'tracked' needs "
+                                "[ice.field] enabled")
+        if st.predictive.enabled and st.predictive.mode == "tracked" and st.predictive.gamma_t <= 0:
+            raise ScenarioError(f"strategies.{st.name}.predictive.gamma_t: must be > 0 in "
+                                "tracked mode")
+    fl = s.ice.field
+    if fl.enabled and fl.diameter_max < fl.diameter_min:
+        raise ScenarioError("ice.field.diameter_max: must be >= ice.field.diameter_min")
     v = s.ice.varying
     if v.enabled and v.t_off < v.t_on:
         raise ScenarioError("ice.varying.t_off: must be >= ice.varying.t_on")

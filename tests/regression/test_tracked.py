@@ -1,38 +1,60 @@
-"""Tracked mode: the radar -> tracker -> Algorithm 5.2.1 chain predicts a floe's impact in time."""
+"""Tracked mode: scenarios/tracked_floes.toml, AFF against AFF with the tracked pulse pair.
 
-import math
+Large floes on collision course in a sparse drifting field; their impacts are predicted by
+the radar -> tracker -> Algorithm 5.2.1 chain (``sim.tracked``), and the predictive
+strategy must keep the vessel closer to its setpoint than AFF alone (position ISE, surge
+plus sway). The run is the one ``dpstation run scenarios/tracked_floes.toml`` makes.
+"""
+
+from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from dpstation.environment.ice_field import IceFieldConfig
-from dpstation.sim.kernel import LOG_COLUMNS
 from dpstation.sim.loop import rows_for
 from dpstation.sim.scenario import load_scenario
-from dpstation.sim.tracked import Floe, TrackedConfig, run_tracked
+from dpstation.sim.tracked import run_tracked_rows
 from tests.conftest import SCENARIOS
 
 
 @pytest.fixture(scope="module")
-def planned():
-    scn = load_scenario(SCENARIOS / "case1_sideways.toml",
-                        ["ice.step.enabled=false", "duration=200", "log_interval=0.05"])
-    row = next(r for r in rows_for(scn) if r.strategy.name == "AFF")
-    ice = IceFieldConfig(concentration=0.02, drift_speed=0.5, drift_direction=1.5 * math.pi,
-                         seed=3)
-    big = (Floe(north=15.0, east=120.0, diameter=50.0, v_north=0.0, v_east=-0.5),)
-    # plan the pulses but do not apply them, so the contact happens as without prediction
-    return run_tracked(row, TrackedConfig(ice=ice, floes=big, predictive=True, apply=False))
+def runs():
+    scn = load_scenario(SCENARIOS / "tracked_floes.toml")
+    batch, res = run_tracked_rows(rows_for(scn), log=False)
+    return dict(zip(batch.names(), res, strict=True))
 
 
-def test_impact_predicted_before_it_happens_and_on_time(planned):
-    log = planned.log
-    t = log[:, 0]
-    env = np.abs(log[:, LOG_COLUMNS.index("tau_env_y")])
-    # the big floe's contact: the first large sway load (the wave force's std is 8e4 N)
-    t_contact = t[np.argmax(env > 4e5)]
-    assert planned.pulses, "no impact predicted"
-    t_p, t_i, tau = planned.pulses[0]
-    assert t_p < t_contact  # planned before the contact
-    assert abs(t_i - t_contact) < 1.5  # predicted impact time within 1.5 s of the contact
-    assert tau[1] > 0  # the pulse pushes toward the floe coming from starboard
+def test_predictive_lowers_position_ise_against_aff_alone(runs):
+    aff, pred = runs["AFF"], runs["AFF+pred"]
+    ise_aff = aff.ise[0] + aff.ise[1]
+    ise_pred = pred.ise[0] + pred.ise[1]
+    assert not aff.diverged and not pred.diverged
+    assert ise_pred < ise_aff
+    # the margin measured when the scenario was made was a ratio of 0.40 (seed 1)
+    assert ise_pred / ise_aff < 0.7
+    assert pred.max_pos_error < aff.max_pos_error
+
+
+def test_every_large_floe_is_predicted_on_time_and_about_right(runs):
+    pred = runs["AFF+pred"]
+    big = {k for k, v in pred.first_impulse.items() if np.linalg.norm(v) > 3e5}
+    assert len(big) == 3  # the three scripted floes; the background ones are small
+    planned = {pl.floe_id: pl for pl in pred.plans}
+    assert big <= set(planned)
+    for fid in big:
+        pl = planned[fid]
+        contact = pred.first_contact[fid]
+        assert pl.phase == "done" and pl.t_planned < pl.t_p < contact  # planned, then led
+        # the lead ends within one radar turn of the contact (at t_I, or when the AFF or
+        # the radar sees the floe arrive)
+        assert abs(pl.t_lead_end - contact) < 2.5
+        # the impulse predicted against the engine's first contact (within 35 %: a floe
+        # that turns against the hull can strike twice in one contact)
+        j_first = float(np.linalg.norm(pred.first_impulse[fid]))
+        assert pl.impulse == pytest.approx(j_first, rel=0.35)
+
+
+def test_each_pair_hands_back_its_lead(runs):
+    for pl in runs["AFF+pred"].plans:
+        if pl.phase == "done":
+            assert pl.repay_steps == pl.lead_steps > 0

@@ -15,6 +15,10 @@ def test_run_writes_logs_figures_and_json(tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "| AFF |" in text
+    pos = next(line for line in text.splitlines() if line.startswith("position ISE x + y"))
+    ise = {k: v["ise"] for k, v in json.loads(js.read_text())["strategies"].items()}
+    aff = (ise["AFF"][0] + ise["AFF"][1]) / (ise["PID"][0] + ise["PID"][1])
+    assert f"AFF {ise['AFF'][0] + ise['AFF'][1]:.4g} ({aff:.3f})" in pos
     data = json.loads(js.read_text())
     assert data["scenario"] == "case1"
     assert set(data["strategies"]) == {"PID", "AFF", "AFF+CS", "AFF+CS+CD"}
