@@ -48,6 +48,8 @@ from dpstation.model.hull import HullGeometry, outline
 #: Mass [kg] of the hull body in the physics space. Large enough that floes
 #: cannot move it (relative velocity change ~1e-7 per substep), small enough
 #: that ``M dv`` keeps ~1e-9 relative precision in float64.
+#: Seconds (simulated) between placement retries of a floe parked for lack of room.
+PARKED_RETRY_PERIOD = 1.0
 _HULL_MASS = 1.0e12
 
 _FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.ANGLE | pb.BodyFields.POSITION | (
@@ -295,6 +297,7 @@ class IceField:
         self._slot_of_shape: dict[pymunk.Shape, int] = {}
         self._next_id = 0
         self._parked: set[int] = set()
+        self._next_retry = 0.0
         self._generate()
 
     # ------------------------------------------------------------------ setup
@@ -652,7 +655,14 @@ class IceField:
         rel = pos - self._center
         s, c = rel @ d, rel @ e
         out = (s > L) | (np.abs(c) > L) | (s < -L - 2 * cfg.diameter_max)
-        todo = sorted(set(np.flatnonzero(out).tolist()) | self._parked)
+        # Parked floes (no room upstream) retry once per simulated second, not every step:
+        # in a dense field the retries (shape builds and overlap queries) were most of the
+        # field's cost.
+        retry = self.t >= self._next_retry
+        if retry:
+            self._next_retry = self.t + PARKED_RETRY_PERIOD
+        todo = sorted((set(np.flatnonzero(out).tolist()) - self._parked)
+                      | (self._parked if retry else set()))
         for i in todo:
             self._respawn(i, float(s[i]), float(c[i]))
 
