@@ -339,6 +339,12 @@ class LiveSim:
         if p.pred_t0[0] <= t < p.pred_t1[0]:
             return  # running
         pr = self.scenario.strategies[self.strategy].predictive
+        if pr.mode != "tracked":
+            # Opt-in: this is the single pulse (5.9), which docs/predictive.md shows to
+            # raise the ISE against floes (the batch runs use the impulse-neutral pair);
+            # otherwise the live station shows the predictions and acts on injected
+            # impacts only.
+            return
         im = self.sensing.upcoming(t)
         ok = np.flatnonzero((im.t - t < PULSE_HORIZON) & (im.force >= PULSE_MIN_FORCE))
         if len(ok) and im.t[ok[0]] - t > pr.gamma_t:

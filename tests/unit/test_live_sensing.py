@@ -8,6 +8,7 @@ covered the gap, ``t = (e_vertex - beam/2) / speed``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import msgspec
@@ -195,7 +196,14 @@ def test_noisy_radar_predicts_within_the_tracker_accuracy() -> None:
 def test_predictive_on_plans_the_tracked_pulse_and_shows_it() -> None:
     sim, t_contact = _live_with_floe(40.0, 60.0, exact=True)  # ~1.4e6 kg: F_I ~ 0.8 MN
     assert sim.handle(m.SetPredictive(enabled=True)).accepted
-    sim.step(800)  # 40 s: the impact (60.8 s) is inside the pulse horizon (30 s)
+    sim.step(400)
+    assert not sim.ice_scene().impacts[0].planned  # opt-in: the strategy's mode is oracle
+    # the live station fires the tracked pulse only for a strategy in tracked mode
+    sim.scenario = dataclasses.replace(sim.scenario, strategies=tuple(
+        dataclasses.replace(st, predictive=dataclasses.replace(st.predictive, mode="tracked"))
+        for st in sim.scenario.strategies))
+    sim.step(400)
+    # 40 s: the impact (60.8 s) is inside the pulse horizon (30 s)
     ice = sim.ice_scene()
     assert ice.impacts and ice.impacts[0].planned
     p = sim.params
