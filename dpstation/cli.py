@@ -55,7 +55,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _cmd_station(args: argparse.Namespace) -> int:
     from dpstation.station.app import run_station
 
-    print(f"operator station on http://{args.host}:{args.port}  (Ctrl-C to stop)")
+    # run_station prints the address once it is serving; the first start compiles the
+    # simulation kernel (cached afterwards), which takes a minute or two
+    print("dpstation: starting the operator station (the first start compiles the "
+          "simulation, a minute or two) ...", flush=True)
     try:
         return run_station(args.scenario, host=args.host, port=args.port, speed=args.speed,
                            ice_field=args.ice_field)
