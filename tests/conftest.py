@@ -8,6 +8,8 @@ link tests) and lets their subprocesses load the cache instead of compiling agai
 
 from __future__ import annotations
 
+import socket
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -27,3 +29,20 @@ def compiled_kernel() -> None:
 @pytest.fixture
 def scenario_dir() -> Path:
     return SCENARIOS
+
+
+def free_port() -> int:
+    """A TCP port on loopback that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def viser_server() -> Iterator:
+    """A viser server on loopback (no browser), shared by a test module."""
+    import viser
+
+    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    yield srv
+    srv.stop()

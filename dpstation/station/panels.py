@@ -18,10 +18,12 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import viser
 
 from dpstation.link import messages as msg
 from dpstation.link.messages import Reply, VesselState
+from dpstation.sim.kernel import _reference_step
 
 WAVE_FILTER_MODES = ("off", "notch", "adaptive", "selective")
 PLACEMENTS = ("pre", "post")
@@ -100,13 +102,11 @@ def reference_move_time(ref: msg.ReferenceModelState, start: list[float],
                         t_max: float = 3600.0) -> float:
     """Time the reference model needs to bring ``eta_d`` from ``start`` to ``target`` [s].
 
-    The same equations as the simulation's reference model (``sim.kernel``,
-    semi-implicit Euler; its test compares the two), started at rest at
-    ``start``: first order ``v = clip((r - eta_d) / T, +-v_max)``, or third order
-    ``d3 = w^3 (r - eta_d) - (2 zeta + 1) (w^2 d1 + w d2)`` with acceleration and
-    speed clipped. Returns the first time every DOF is within ``tol_pos`` [m] /
-    ``tol_psi`` [rad] of the target, ``inf`` beyond ``t_max`` and ``nan`` if the
-    model is not reported.
+    Steps the simulation's own reference model (``sim.kernel._reference_step``: first
+    order ``v = clip((r - eta_d) / T, +-v_max)``, or third order with acceleration and
+    speed limits), started at rest at ``start``. Returns the first time every DOF is
+    within ``tol_pos`` [m] / ``tol_psi`` [rad] of the target, ``inf`` beyond ``t_max``
+    and ``nan`` if the model is not reported.
 
     Parameters
     ----------
@@ -118,31 +118,18 @@ def reference_move_time(ref: msg.ReferenceModelState, start: list[float],
                                           or len(ref.zeta) != 3)) \
             or (not third and len(ref.time_constant) != 3):
         return float("nan")
-    eta = [float(x) for x in start]
-    r = [float(x) for x in target]
-    v = [0.0, 0.0, 0.0]
-    a = [0.0, 0.0, 0.0]
-    tol = (tol_pos, tol_pos, tol_psi)
-
-    def err(j: int) -> float:
-        e = r[j] - eta[j]
-        return _wrap_rad(e) if j == 2 else e
-
-    n = int(math.ceil(t_max / dt))
-    for k in range(n + 1):
-        if all(abs(err(j)) <= tol[j] for j in range(3)):
+    ones = np.ones(3)
+    arr = lambda v: np.asarray(v, dtype=float) if len(v) == 3 else ones  # noqa: E731
+    eta_d, v_d, a_d = np.asarray(start, dtype=float).copy(), np.zeros(3), np.zeros(3)
+    eta_r = np.asarray(target, dtype=float)
+    tol = np.array([tol_pos, tol_pos, tol_psi])
+    for k in range(int(math.ceil(t_max / dt)) + 1):
+        e = eta_r - eta_d
+        e[2] = _wrap_rad(e[2])
+        if np.all(np.abs(e) <= tol):
             return k * dt
-        for j in range(3):
-            e = err(j)
-            if third:
-                w, c = ref.w[j], 2.0 * ref.zeta[j] + 1.0
-                jerk = w * w * w * e - c * w * w * v[j] - c * w * a[j]
-                a[j] = min(max(a[j] + jerk * dt, -ref.a_max[j]), ref.a_max[j])
-                v[j] = min(max(v[j] + a[j] * dt, -ref.v_max[j]), ref.v_max[j])
-            else:
-                v[j] = min(max(e / ref.time_constant[j], -ref.v_max[j]), ref.v_max[j])
-            eta[j] += v[j] * dt
-        eta[2] = _wrap_rad(eta[2])
+        _reference_step(3 if third else 1, arr(ref.time_constant), arr(ref.w), arr(ref.zeta),
+                        arr(ref.v_max), arr(ref.a_max), eta_r, eta_d, v_d, a_d, dt)
     return float("inf")
 
 

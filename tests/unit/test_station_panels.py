@@ -8,16 +8,11 @@ does not import the simulation); it is checked against the kernel's own
 from __future__ import annotations
 
 import math
-import socket
-from collections.abc import Iterator
 
 import msgspec
-import numpy as np
 import pytest
-import viser
 
 from dpstation.link import messages as m
-from dpstation.sim import kernel
 from dpstation.sim.live import LiveSim
 from dpstation.sim.scenario import load_scenario
 from dpstation.station.panels import Panels, reference_limits_text, reference_move_time
@@ -30,35 +25,25 @@ FIRST = m.ReferenceModelState(model="first_order", v_max=[0.5, 0.5, 0.0175],
                               time_constant=[20.0, 20.0, 20.0])
 
 
-TOL = (0.1, 0.1, math.radians(0.5))
-
-
-def kernel_move_time(ref: m.ReferenceModelState, start, target, dt: float,
-                     tol=TOL, t_max: float = 3600.0) -> float:
-    """First time the kernel's reference model is within ``tol`` of the target."""
-    third = ref.model == "third_order"
-    arr = lambda v: np.asarray(v if v else [1.0, 1.0, 1.0], dtype=float)  # noqa: E731
-    eta_d, v_d, a_d = np.asarray(start, float).copy(), np.zeros(3), np.zeros(3)
-    eta_r = np.asarray(target, dtype=float)
-    for k in range(int(t_max / dt) + 1):
-        e = eta_r - eta_d
-        e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
-        if np.all(np.abs(e) <= tol):
-            return k * dt
-        kernel._reference_step(3 if third else 1, arr(ref.time_constant), arr(ref.w),
-                               arr(ref.zeta), arr(ref.v_max), arr(ref.a_max), eta_r, eta_d,
-                               v_d, a_d, dt)
-    return math.inf
+def test_first_order_move_time_is_the_closed_form() -> None:
+    """Unsaturated first-order move (e / T < v_max): the semi-implicit Euler step gives
+    e_k = e0 (1 - dt / T)^k exactly, so the first k with e_k <= tol is known."""
+    e0, dt = 1.0, 0.1
+    T = FIRST.time_constant[0]
+    k = math.ceil(math.log(0.1 / e0) / math.log(1.0 - dt / T))
+    assert reference_move_time(FIRST, [0.0, 0.0, 0.0], (e0, 0.0, 0.0), dt=dt) \
+        == pytest.approx(k * dt, abs=1e-9)
+    assert reference_move_time(FIRST, [0.0, 0.0, 0.0], (0.05, 0.0, 0.0)) == 0.0
 
 
 @pytest.mark.parametrize("ref", [THIRD, FIRST], ids=["third", "first"])
-@pytest.mark.parametrize("target", [(10.0, 0.0, 0.0), (40.0, -25.0, math.radians(30.0)),
-                                    (0.0, 0.0, math.radians(-170.0)), (0.05, 0.0, 0.0)])
-def test_move_time_matches_the_kernel_reference_model(ref, target) -> None:
-    start = (0.0, 0.0, math.radians(175.0)) if target[2] < -1 else (0.0, 0.0, 0.0)
-    for dt in (0.05, 0.1):
-        t = reference_move_time(ref, list(start), target, dt=dt)
-        assert t == pytest.approx(kernel_move_time(ref, start, target, dt), abs=1e-9)
+def test_heading_move_takes_the_short_way(ref) -> None:
+    """175 deg -> -170 deg is a 15 deg turn, the same as 0 -> 15 deg."""
+    wrapped = reference_move_time(ref, [0.0, 0.0, math.radians(175.0)],
+                                  (0.0, 0.0, math.radians(-170.0)))
+    plain = reference_move_time(ref, [0.0, 0.0, 0.0], (0.0, 0.0, math.radians(15.0)))
+    assert wrapped == pytest.approx(plain, abs=0.11)
+    assert plain > math.radians(14.5) / ref.v_max[2]
 
 
 def test_move_time_is_limited_by_the_speed_limit() -> None:
@@ -84,17 +69,9 @@ def test_limits_text() -> None:
 # ------------------------------------------------------------------ with a viser server
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-    yield srv
-    srv.stop()
+def server(viser_server):
+    return viser_server
 
 
 @pytest.fixture

@@ -7,13 +7,11 @@ so each assertion is against a known picture.
 from __future__ import annotations
 
 import math
-import socket
 from collections.abc import Iterator
 
 import msgspec
 import numpy as np
 import pytest
-import viser
 
 from dpstation.link import messages as m
 from dpstation.sim.live import LiveSim
@@ -31,17 +29,9 @@ ICE_NODES = {"/ice/floes", "/ice/returns", "/ice/tracks", "/ice/track_points",
              "/ice/impact_paths", "/vessel/radar", "/vessel/track_zone", "/vessel/impacts"}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-    yield srv
-    srv.stop()
+def server(viser_server):
+    return viser_server
 
 
 @pytest.fixture
