@@ -72,6 +72,12 @@ class VaryingIce:
     bandwidth: float = 30.0
 
 
+#: The varying load's noise runs from rest this many time constants 1/w_b before t_on
+#: (started from rest, its variance is then within 1e-6 of the stationary one), so it is
+#: stationary when the load acts and costs nothing outside [t_on, t_off).
+NOISE_WARMUP = 10.0
+
+
 def discrete_ice_noise(bandwidth: float, dt: float):
     """Exact discretisation of unit-variance noise ``w_b^2/(s+w_b)^2`` of white noise.
 

@@ -95,9 +95,9 @@ class Params(NamedTuple):
     ref_zeta: np.ndarray  # (n, 3)
     ref_vmax: np.ndarray  # (n, 3)
     ref_amax: np.ndarray  # (n, 3)
-    wave_phi: np.ndarray  # (n, 3, 2, 2)
-    wave_chol: np.ndarray  # (n, 3, 2, 2)
-    wave_c: np.ndarray  # (n, 3, 2)
+    wave_phi: np.ndarray  # (n, 2, 2) one spectrum shapes the three DOFs' wave forces
+    wave_chol: np.ndarray  # (n, 2, 2)
+    wave_c: np.ndarray  # (n, 2)
     wave_gain: np.ndarray  # (n, 3)
     ice_tau: np.ndarray  # (n, 3) step load (5.1)
     ice_t: np.ndarray  # (n,) impact time
@@ -108,6 +108,7 @@ class Params(NamedTuple):
     icev_offset: np.ndarray  # (n, 3)
     icev_on: np.ndarray  # (n,)
     icev_off: np.ndarray  # (n,)
+    icev_warm: np.ndarray  # (n,) the noise starts from rest this long before icev_on [s]
     icev_phi: np.ndarray  # (n, 2, 2)
     icev_chol: np.ndarray  # (n, 2, 2)
     icev_c: np.ndarray  # (n, 2)
@@ -153,7 +154,8 @@ class State(NamedTuple):
     a_d: np.ndarray  # (n, 3) reference-model acceleration (NED)
     wave_x: np.ndarray  # (n, 3, 2)
     icev_x: np.ndarray  # (n, 3, 2)
-    rng: np.ndarray  # (n,) uint64 SplitMix64 state (environment)
+    rng: np.ndarray  # (n,) uint64 SplitMix64 state (waves)
+    rng_ice: np.ndarray  # (n,) uint64 SplitMix64 state (varying ice noise)
     rng_sens: np.ndarray  # (n,) uint64 SplitMix64 state (sensor noise)
     buf: np.ndarray  # (n, L, 9) delay line [a(3), nu(3), tau(3)]
     afb_z: np.ndarray  # (n, 3, 2)
@@ -270,10 +272,23 @@ def _zig_normal(state, hz):
 
 @nb.njit(cache=True)
 def normal_pair(state):
-    """(new state, n1, n2): two independent standard normals."""
+    """(new state, n1, n2): two independent standard normals.
+
+    The ziggurat's fast path (about 99 % of draws) is written out here so it inlines;
+    the rest goes to :func:`_zig_normal`, which draws the same numbers either way."""
     state, u = _splitmix64(state)
-    state, a = _zig_normal(state, _int32(u))
-    state, b = _zig_normal(state, _int32(u >> np.uint64(32)))
+    h1 = _int32(u)
+    h2 = _int32(u >> np.uint64(32))
+    i1 = h1 & 127
+    i2 = h2 & 127
+    if abs(h1) < _ZKN[i1]:
+        a = h1 * _ZWN[i1]
+    else:
+        state, a = _zig_normal(state, h1)
+    if abs(h2) < _ZKN[i2]:
+        b = h2 * _ZWN[i2]
+    else:
+        state, b = _zig_normal(state, h2)
     return state, a, b
 
 
@@ -281,11 +296,14 @@ def normal_pair(state):
 
 
 @nb.njit(cache=True)
-def biquad_step(c, z, x):
-    """Transposed direct form II biquad, c = [b0, b1, b2, a1, a2]; updates z in place."""
-    y = c[0] * x + z[0]
-    z[0] = c[1] * x - c[3] * y + z[1]
-    z[1] = c[2] * x - c[4] * y
+def biquad_step_j(c, z, j, x):
+    """Transposed direct form II biquad, c = [b0, b1, b2, a1, a2], on the state row z[j].
+
+    The row index instead of a row view: a view made inside the time loop costs a pair
+    of atomic reference-count updates (most of a step, measured)."""
+    y = c[0] * x + z[j, 0]
+    z[j, 0] = c[1] * x - c[3] * y + z[j, 1]
+    z[j, 1] = c[2] * x - c[4] * y
     return y
 
 
@@ -310,36 +328,35 @@ def _clip(x, lo, hi):
 
 
 @nb.njit(cache=True)
-def _reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d, dt):
-    """Advance one vessel's reference model by one step (semi-implicit Euler).
+def reference_dof(order, t_c, w_n, zeta, v_max, a_max, err, v_d, a_d, dt):
+    """One DOF of the reference model over one step (semi-implicit Euler).
 
     ``order`` 1: first-order low-pass of Section 7.1.1 with a speed limit; 3: the
     third-order model d3 + (2 zeta + 1) w d2 + (2 zeta + 1) w^2 d1 + w^3 eta_d = w^3 r
     (d_i the i-th derivative of eta_d) with speed and acceleration limits (Fossen 2021,
-    Sec. 12.1). Arrays, not the parameter tuple: numba passes tuples by value.
+    Sec. 12.1). ``err`` = r - eta_d (wrapped for heading). Returns the new (v_d, a_d);
+    eta_d moves by v_d dt. Scalars in and out: a call with array arguments inside the
+    time loop cost a third of a step (measured), this one inlines to nothing.
     """
     if order == 1:
-        for j in range(3):
-            err = eta_r[j] - eta_d[j]
-            if j == 2:
-                err = wrap_small(err)
-            vel = _clip(err / t_c[j], -v_max[j], v_max[j])
-            a_d[j] = (vel - v_d[j]) / dt
-            v_d[j] = vel
-            eta_d[j] += vel * dt
-    else:
-        for j in range(3):
-            w = w_n[j]
-            k = 2.0 * zeta[j] + 1.0
-            err = eta_r[j] - eta_d[j]
-            if j == 2:
-                err = wrap_small(err)
-            jerk = w * w * w * err - k * w * w * v_d[j] - k * w * a_d[j]
-            a_new = _clip(a_d[j] + jerk * dt, -a_max[j], a_max[j])
-            v_new = _clip(v_d[j] + a_new * dt, -v_max[j], v_max[j])
-            a_d[j] = a_new
-            v_d[j] = v_new
-            eta_d[j] += v_new * dt
+        vel = _clip(err / t_c, -v_max, v_max)
+        return vel, (vel - v_d) / dt
+    k = 2.0 * zeta + 1.0
+    jerk = w_n * w_n * w_n * err - k * w_n * w_n * v_d - k * w_n * a_d
+    a_new = _clip(a_d + jerk * dt, -a_max, a_max)
+    return _clip(v_d + a_new * dt, -v_max, v_max), a_new
+
+
+@nb.njit(cache=True)
+def reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d, dt):
+    """Advance one vessel's reference model (:func:`reference_dof` per DOF) in place."""
+    for j in range(3):
+        err = eta_r[j] - eta_d[j]
+        if j == 2:
+            err = wrap_small(err)
+        v_d[j], a_d[j] = reference_dof(order, t_c[j], w_n[j], zeta[j], v_max[j], a_max[j],
+                                       err, v_d[j], a_d[j], dt)
+        eta_d[j] += v_d[j] * dt
     eta_d[2] = wrap_small(eta_d[2])
 
 
@@ -377,6 +394,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     tau_env = np.zeros(3)
     a_in = np.zeros(3)
     v_in = np.zeros(3)
+    tau_in = np.zeros(3)
     gw = np.zeros(3)
     nthr = s.thr_force.shape[1]
     f_new = np.zeros(s.f_ext.shape[1])
@@ -407,8 +425,16 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                                               p.wave_gain[i])
     ice_tau, ice_t, ice_t_end, ext_tau = p.ice_tau[i], p.ice_t[i], p.ice_t_end[i], p.ext_tau[i]
     icev_gain, icev_offset = p.icev_gain[i], p.icev_offset[i]
-    icev_on, icev_off = p.icev_on[i], p.icev_off[i]
+    icev_on, icev_off, icev_warm = p.icev_on[i], p.icev_off[i], p.icev_warm[i]
+    # the noise filters' coefficients as scalars: loop-invariant, so they stay in registers
+    # (through the arrays, each use re-read a pointer and strides from the stack)
+    wp00, wp01, wp10, wp11 = wave_phi[0, 0], wave_phi[0, 1], wave_phi[1, 0], wave_phi[1, 1]
+    wl00, wl10, wl11 = wave_chol[0, 0], wave_chol[1, 0], wave_chol[1, 1]
+    wc0, wc1 = wave_c[0], wave_c[1]
     icev_phi, icev_chol, icev_c = p.icev_phi[i], p.icev_chol[i], p.icev_c[i]
+    ip00, ip01, ip10, ip11 = icev_phi[0, 0], icev_phi[0, 1], icev_phi[1, 0], icev_phi[1, 1]
+    il00, il10, il11 = icev_chol[0, 0], icev_chol[1, 0], icev_chol[1, 1]
+    ic0, ic1 = icev_c[0], icev_c[1]
     sine_amp, sine_w = p.sine_amp[i], p.sine_w[i]
     pred_tau, pred_t0, pred_t1, pred_pre = (p.pred_tau[i], p.pred_t0[i], p.pred_t1[i],
                                             p.pred_pre[i])
@@ -437,6 +463,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     ise, iso, w_hat, omega_hat = s.ise[i], s.iso[i], s.w_hat[i], s.omega_hat[i]
     trk, sel = s.trk[i], s.sel[i]
     rs = s.rng[i]
+    rsi = s.rng_ice[i]
     rsn = s.rng_sens[i]
     last_psi_d = np.nan
     cd = 1.0
@@ -457,16 +484,17 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         # 1. environment load
         ice_on = ice_t <= t < ice_t_end
         icev_act = icev_on <= t < icev_off
+        # sin outside the DOF loop: inside it, LLVM hoisted the call above the has_sine test
+        # and paid for a libm sin every step of every run without the test sinusoid
+        sin_t = np.sin(sine_w * t) if has_sine else 0.0
         for j in range(3):
-            wx = wave_x[j]
-            acc = wave_gain[j] * (wave_c[j, 0] * wx[0] + wave_c[j, 1] * wx[1]) + ext_tau[j]
+            acc = wave_gain[j] * (wc0 * wave_x[j, 0] + wc1 * wave_x[j, 1]) + ext_tau[j]
             if has_sine:
-                acc += sine_amp[j] * np.sin(sine_w * t)
+                acc += sine_amp[j] * sin_t
             if ice_on:
                 acc += ice_tau[j]
             if icev_act:
-                ix = icev_x[j]
-                acc += icev_gain[j] * (icev_c[0] * ix[0] + icev_c[1] * ix[1]) + icev_offset[j]
+                acc += icev_gain[j] * (ic0 * icev_x[j, 0] + ic1 * icev_x[j, 1]) + icev_offset[j]
             tau_env[j] = acc
         # 2. acceleration (perfect IMU) and the AFF delay line
         for j in range(3):
@@ -490,14 +518,21 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                 eta_m[j] = eta[j]
                 nu_m[j] = nu[j]
                 acc_m[j] = nudot[j]
-        slot = buf[w_slot]
         for j in range(3):
-            slot[j] = acc_m[j]
-            slot[3 + j] = nu_m[j]
-            slot[6 + j] = tau[j]
+            buf[w_slot, j] = acc_m[j]
+            buf[w_slot, 3 + j] = nu_m[j]
+            buf[w_slot, 6 + j] = tau[j]
         # 3. reference model
-        _reference_step(ref_order, ref_t, ref_w, ref_zeta, ref_vmax, ref_amax, eta_r, eta_d,
-                        v_d, a_d, dt)
+        for j in range(3):
+            err = eta_r[j] - eta_d[j]
+            if j == 2:
+                err = wrap_small(err)
+            vj, aj = reference_dof(ref_order, ref_t[j], ref_w[j], ref_zeta[j], ref_vmax[j],
+                                   ref_amax[j], err, v_d[j], a_d[j], dt)
+            v_d[j] = vj
+            a_d[j] = aj
+            eta_d[j] += vj * dt
+        eta_d[2] = wrap_small(eta_d[2])
         # 4. control: deviations (4.3)-(4.4)
         psi = eta[2]
         psi_d = eta_d[2]
@@ -525,10 +560,13 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         nu_t[0] = nu_m[0] - (cpm * v_d[0] + spm * v_d[1])
         nu_t[1] = nu_m[1] - (-spm * v_d[0] + cpm * v_d[1])
         nu_t[2] = nu_m[2] - v_d[2]
-        # disturbance estimate w_hat = M a + D nu - tau (4.2), the tracker's preferred input
-        for j in range(3):
-            w_hat[j] = (mm[j, 0] * acc_m[0] + mm[j, 1] * acc_m[1] + mm[j, 2] * acc_m[2]
-                        + d[j, 0] * nu_m[0] + d[j, 1] * nu_m[1] + d[j, 2] * nu_m[2] - tau[j])
+        # disturbance estimate w_hat = M a + D nu - tau (4.2), the tracker's preferred input;
+        # otherwise only shown, so the last step's will do
+        if wf_enabled != 0 or kk == nsteps - 1:
+            for j in range(3):
+                w_hat[j] = (mm[j, 0] * acc_m[0] + mm[j, 1] * acc_m[1] + mm[j, 2] * acc_m[2]
+                            + d[j, 0] * nu_m[0] + d[j, 1] * nu_m[1] + d[j, 2] * nu_m[2]
+                            - tau[j])
         # wave filter (Chapter 6): tracker (Alg. 6.1), switch (Alg. 6.2), notch (6.6)
         on = 0.0
         if wf_enabled != 0:
@@ -559,12 +597,12 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             wf_reason = 3
         pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, tau_pid)
         # AFF (4.2)/(7.1) from the delayed IMU sample
-        dslot = buf[r_slot]
+        for j in range(3):
+            a_in[j] = buf[r_slot, j]
+            v_in[j] = buf[r_slot, 3 + j]
+            tau_in[j] = buf[r_slot, 6 + j]
         w_slot = w_slot + 1 if w_slot + 1 < nbuf else 0
         r_slot = r_slot + 1 if r_slot + 1 < nbuf else 0
-        for j in range(3):
-            a_in[j] = dslot[j]
-            v_in[j] = dslot[3 + j]
         if wf_enabled != 0:
             # pre-controller placement filters every observer output the controller uses,
             # the AFF's acceleration and velocity too; the thrust feedback stays unfiltered
@@ -577,14 +615,14 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     a_in[j] = g * af + (1.0 - g) * a_in[j]
                     v_in[j] = g * vf + (1.0 - g) * v_in[j]
         for j in range(3):
-            acc = -dslot[6 + j]
+            acc = -tau_in[j]
             for m in range(3):
                 acc += m_bar[j, m] * a_in[m] + d_bar[j, m] * v_in[m]
-            tau_ff[j] = biquad_step(aff_c, aff_z[j], acc) if aff_filtered else acc
+            tau_ff[j] = biquad_step_j(aff_c, aff_z, j, acc) if aff_filtered else acc
         # acceleration feedback (Chapter 3), h_m(s) then K_m
         if afb_on:
             for j in range(3):
-                a_f[j] = biquad_step(afb_c, afb_z[j], acc_m[j])
+                a_f[j] = biquad_step_j(afb_c, afb_z, j, acc_m[j])
         # predictive pulse (5.9)
         on_p = 1.0 if (pred_t0 <= t < pred_t1) else 0.0
         for j in range(3):
@@ -603,7 +641,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         ise[1] += ee * ee * dt
         ise[2] += psi_et * psi_et * dt
         for j in range(3):
-            hp = biquad_step(iso_c, iso_z[j], tau[j])
+            hp = biquad_step_j(iso_c, iso_z, j, tau[j])
             iso[j] += hp * hp * dt
         pos = np.sqrt(en * en + ee * ee)
         if pos > max_pos:
@@ -716,23 +754,23 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         # 7. noise processes advance
         for j in range(3):
             rs, n1, n2 = normal_pair(rs)
-            wx = wave_x[j]
-            w0 = wave_phi[j, 0, 0] * wx[0] + wave_phi[j, 0, 1] * wx[1]
-            w1 = wave_phi[j, 1, 0] * wx[0] + wave_phi[j, 1, 1] * wx[1]
-            wx[0] = w0 + wave_chol[j, 0, 0] * n1
-            wx[1] = w1 + wave_chol[j, 1, 0] * n1 + wave_chol[j, 1, 1] * n2
-        for j in range(3):
-            rs, n1, n2 = normal_pair(rs)
-            ix = icev_x[j]
-            x0 = icev_phi[0, 0] * ix[0] + icev_phi[0, 1] * ix[1]
-            x1 = icev_phi[1, 0] * ix[0] + icev_phi[1, 1] * ix[1]
-            ix[0] = x0 + icev_chol[0, 0] * n1
-            ix[1] = x1 + icev_chol[1, 0] * n1 + icev_chol[1, 1] * n2
+            x0, x1 = wave_x[j, 0], wave_x[j, 1]
+            wave_x[j, 0] = wp00 * x0 + wp01 * x1 + wl00 * n1
+            wave_x[j, 1] = wp10 * x0 + wp11 * x1 + wl10 * n1 + wl11 * n2
+        # the ice noise only runs while it can matter: from rest, icev_warm (many of its
+        # time constants) before the load acts, until the load ends
+        if icev_on - icev_warm <= t < icev_off:
+            for j in range(3):
+                rsi, n1, n2 = normal_pair(rsi)
+                x0, x1 = icev_x[j, 0], icev_x[j, 1]
+                icev_x[j, 0] = ip00 * x0 + ip01 * x1 + il00 * n1
+                icev_x[j, 1] = ip10 * x0 + ip11 * x1 + il10 * n1 + il11 * n2
         # divergence guard: flag, keep the numbers, stop this row
         if not (np.isfinite(eta[0]) and np.isfinite(eta[1])) or pos > div_limit:
             s.diverged[i] = 1
             break
     s.rng[i] = rs
+    s.rng_ice[i] = rsi
     s.rng_sens[i] = rsn
     s.max_pos[i] = max_pos
     if nsteps > 0:  # the last step's values, for display

@@ -17,7 +17,7 @@ from scipy.linalg import expm
 from dpstation.control.aff import AFBConfig, AFFConfig, tf_to_biquad
 from dpstation.control.allocation import make_alloc_params
 from dpstation.control.pid import chapter7_gains
-from dpstation.environment.ice import discrete_ice_noise, impact_force
+from dpstation.environment.ice import NOISE_WARMUP, discrete_ice_noise, impact_force
 from dpstation.environment.waves import discrete_wave_model, wave_spectrum_params
 from dpstation.model.thrusters import supply_vessel
 from dpstation.model.vessel import D_THESIS, M_THESIS
@@ -170,14 +170,14 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
         ref_order=np.array(1 if ref.model == "first_order" else 3, dtype=np.int64),
         ref_t=np.array(ref.time_constant), ref_w=np.array(ref.w), ref_zeta=np.array(ref.zeta),
         ref_vmax=np.array(ref.v_max), ref_amax=np.array(ref.a_max),
-        wave_phi=np.broadcast_to(wphi, (3, 2, 2)), wave_chol=np.broadcast_to(wchol, (3, 2, 2)),
-        wave_c=np.broadcast_to(wc, (3, 2)), wave_gain=wgain,
+        wave_phi=wphi, wave_chol=wchol, wave_c=wc, wave_gain=wgain,
         ice_tau=ice_tau, ice_t=np.array(ice_t), ice_t_end=np.array(np.inf), ext_tau=np.zeros(3),
         m=m,
         icev_gain=np.array(vi.gain) if vi.enabled else np.zeros(3),
         icev_offset=np.array(vi.offset) if vi.enabled else np.zeros(3),
         icev_on=np.array(vi.t_on if vi.enabled else np.inf),
         icev_off=np.array(vi.t_off if vi.enabled else np.inf),
+        icev_warm=np.array(NOISE_WARMUP / vi.bandwidth),
         icev_phi=iphi, icev_chol=ichol, icev_c=ic,
         sine_amp=np.array(s.sine.amplitude), sine_w=np.array(s.sine.w),
         pred_tau=pred, pred_t0=np.array(pred_t0), pred_t1=np.array(pred_t1),
@@ -217,7 +217,8 @@ def build_params(rows: Sequence[Row]) -> kernel.Params:
 def seed_state(seed: int, stream: int = 0) -> np.uint64:
     """The kernel's per-row RNG state, derived from a numpy SeedSequence.
 
-    ``stream`` 0 drives the environment (waves, varying ice), 1 the sensor noise.
+    ``stream`` 0 drives the waves, 1 the sensor noise, 2 the varying ice noise (own
+    streams, so switching one on changes none of the others' draws).
     """
     ss = np.random.SeedSequence(seed) if stream == 0 else np.random.SeedSequence(
         seed, spawn_key=(stream,))
@@ -237,6 +238,7 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
         wave_x=np.zeros((n, 3, 2)), icev_x=np.zeros((n, 3, 2)),
         rng=np.array([seed_state(r.seed) for r in rows], dtype=np.uint64),
         rng_sens=np.array([seed_state(r.seed, 1) for r in rows], dtype=np.uint64),
+        rng_ice=np.array([seed_state(r.seed, 2) for r in rows], dtype=np.uint64),
         buf=np.zeros((n, nbuf, 9)), afb_z=np.zeros((n, 3, 2)), iso_z=np.zeros((n, 3, 2)),
         ise=z3(), iso=z3(), max_pos=np.zeros(n), diverged=np.zeros(n, dtype=np.int64),
         tau_c=z3(), tau_env=z3(), tau_ff=z3(),

@@ -23,7 +23,7 @@ import viser
 
 from dpstation.link import messages as msg
 from dpstation.link.messages import Reply, VesselState
-from dpstation.sim.kernel import _reference_step
+from dpstation.sim.kernel import reference_step
 
 WAVE_FILTER_MODES = ("off", "notch", "adaptive", "selective")
 PLACEMENTS = ("pre", "post")
@@ -102,7 +102,7 @@ def reference_move_time(ref: msg.ReferenceModelState, start: list[float],
                         t_max: float = 3600.0) -> float:
     """Time the reference model needs to bring ``eta_d`` from ``start`` to ``target`` [s].
 
-    Steps the simulation's own reference model (``sim.kernel._reference_step``: first
+    Steps the simulation's own reference model (``sim.kernel.reference_step``: first
     order ``v = clip((r - eta_d) / T, +-v_max)``, or third order with acceleration and
     speed limits), started at rest at ``start``. Returns the first time every DOF is
     within ``tol_pos`` [m] / ``tol_psi`` [rad] of the target, ``inf`` beyond ``t_max``
@@ -128,8 +128,8 @@ def reference_move_time(ref: msg.ReferenceModelState, start: list[float],
         e[2] = _wrap_rad(e[2])
         if np.all(np.abs(e) <= tol):
             return k * dt
-        _reference_step(3 if third else 1, arr(ref.time_constant), arr(ref.w), arr(ref.zeta),
-                        arr(ref.v_max), arr(ref.a_max), eta_r, eta_d, v_d, a_d, dt)
+        reference_step(3 if third else 1, arr(ref.time_constant), arr(ref.w), arr(ref.zeta),
+                       arr(ref.v_max), arr(ref.a_max), eta_r, eta_d, v_d, a_d, dt)
     return float("inf")
 
 

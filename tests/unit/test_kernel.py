@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from dpstation.model.vessel import D_THESIS, M_THESIS, rotation
-from dpstation.sim.loop import rows_for, simulate
+from dpstation.sim.loop import Row, rows_for, simulate
 from dpstation.sim.scenario import scenario_from_dict
 
 OPEN_LOOP = {"pid": {"wn": 1e-9, "zeta": 1e-9, "ki_wn": 0.0}}
@@ -120,3 +120,27 @@ def test_aff_term_is_the_delayed_disturbance():
     np.testing.assert_allclose(ff[lag:, :2], w[:-lag, :2], atol=1e-9 * scale)
     # yaw: w_N - M33 r_dot, the missing yaw-acceleration term, not w_N
     assert np.abs(ff[lag:, 2] - w[:-lag, 2]).max() > 1e-3 * np.abs(w[:, 2]).max()
+
+
+def test_varying_ice_has_its_own_noise_stream_and_is_stationary_when_it_acts():
+    # Waves and ice noise draw from separate streams: switching the varying ice on must
+    # not change one wave draw. The ice noise runs only from NOISE_WARMUP / w_b before
+    # t_on, from rest, so at t_on its spread is already the stationary (unit) one (with
+    # w_b = 5 rad/s a start at t_on would show a variance near 0).
+    def run(ice_on):
+        ice = {"varying": {"enabled": ice_on, "gain": [1.0, 1.0, 1.0], "offset": [0, 0, 0],
+                           "t_on": 40.0, "t_off": 60.0, "bandwidth": 5.0}}
+        scn = _scenario(duration=60.0, waves={"enabled": True}, ice=ice,
+                        strategies=[{"name": "PID", **OPEN_LOOP}], seed=3)
+        return simulate([Row(scn, scn.strategies[0], sd) for sd in range(400)], log=True)
+
+    with_ice, without = run(True), run(False)
+    t = with_ice.log[0, :, 0]
+    # before the ice acts the two batches are the same runs, bit for bit
+    before = t < 40.0
+    np.testing.assert_array_equal(with_ice.log[:, before], without.log[:, before])
+    # at t_on (ice gain 1 N, offset 0) the ice load over 400 seeds has unit variance
+    k_on = int(np.searchsorted(t, 40.0))
+    load = with_ice.log[:, k_on, 16:19] - without.log[:, k_on, 16:19]
+    var = load.var(axis=0)
+    assert np.all(np.abs(var - 1.0) < 4.0 * np.sqrt(2.0 / 400)), var  # 4 sigma of a variance

@@ -111,7 +111,7 @@ def test_first_order_reference_reports_its_speed_limit_and_time_constant() -> No
     sim = LiveSim(load_scenario(SCENARIOS / "case1_sideways.toml"), scenario_dir=SCENARIOS)
     r = sim.snapshot().reference
     assert r.model == "first_order"
-    # the first-order model of the kernel clips the speed too (sim.kernel._reference_step)
+    # the first-order model of the kernel clips the speed too (sim.kernel.reference_step)
     assert r.v_max == pytest.approx([0.5, 0.5, 0.0175]) and r.a_max == []
     assert r.time_constant == pytest.approx([20.0, 20.0, 20.0])
 

@@ -2,7 +2,7 @@
 
 The station's move-time preview re-implements the reference model (the station
 does not import the simulation); it is checked against the kernel's own
-``_reference_step``, the independent implementation.
+``reference_step``, the independent implementation.
 """
 
 from __future__ import annotations
