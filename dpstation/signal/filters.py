@@ -301,9 +301,19 @@ def biquad_step(c: np.ndarray, z: np.ndarray, x: float) -> float:
     -------
     y : output sample.
     """
-    y = c[0] * x + z[0]
-    z[0] = c[1] * x - c[3] * y + z[1]
-    z[1] = c[2] * x - c[4] * y
+    return biquad_step_at(c, 0, z, 0, x)
+
+
+@nb.njit(cache=True)
+def biquad_step_at(c: np.ndarray, ci: int, z: np.ndarray, zi: int, x: float) -> float:
+    """:func:`biquad_step` with coefficients ``c[ci:ci + 5]`` and state ``z[zi:zi + 2]``.
+
+    Offsets instead of slices for streaming loops: a slice made inside a compiled time
+    loop costs a pair of atomic reference-count updates, more than the filter itself.
+    """
+    y = c[ci] * x + z[zi]
+    z[zi] = c[ci + 1] * x - c[ci + 3] * y + z[zi + 1]
+    z[zi + 1] = c[ci + 2] * x - c[ci + 4] * y
     return y
 
 
@@ -393,33 +403,28 @@ def notch_tv_step(w_n: float, zeta: float, q: float, dt: float, s: np.ndarray, x
     -------
     y : output sample.
     """
-    g = math.tan(0.5 * w_n * dt)  # pre-warped integrator gain w dt / 2
-    r2 = 1.0 / q  # 2 R
-    hp = (x - (r2 + g) * s[0] - s[1]) / (1.0 + g * (r2 + g))
-    v1 = g * hp
-    bp = v1 + s[0]
-    s[0] = bp + v1
-    v2 = g * bp
-    lp = v2 + s[1]
-    s[1] = lp + v2
-    return x - (r2 - 2.0 * zeta) * bp
+    # pre-warped integrator gain w dt / 2
+    return notch_tv_step_g(math.tan(0.5 * w_n * dt), zeta, q, s, 0, x)
 
 
 @nb.njit(cache=True)
-def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, x: float) -> float:
-    """:func:`notch_tv_step` with the pre-warped gain ``g = tan(w_n dt / 2)`` given.
+def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, k: int, x: float) -> float:
+    """:func:`notch_tv_step` on the memories ``s[k], s[k + 1]`` with ``g = tan(w_n dt / 2)``
+    given.
 
     Several notches tuned to the same frequency (one per signal of a DOF) share one
-    ``tan``; the arithmetic is the same as :func:`notch_tv_step`, bit for bit.
+    ``tan``, and many notches share one flat state array (an offset, not a slice, so a
+    compiled loop makes no array view per call); the arithmetic is that of
+    :func:`notch_tv_step`, bit for bit.
     """
-    r2 = 1.0 / q
-    hp = (x - (r2 + g) * s[0] - s[1]) / (1.0 + g * (r2 + g))
+    r2 = 1.0 / q  # 2 R
+    hp = (x - (r2 + g) * s[k] - s[k + 1]) / (1.0 + g * (r2 + g))
     v1 = g * hp
-    bp = v1 + s[0]
-    s[0] = bp + v1
+    bp = v1 + s[k]
+    s[k] = bp + v1
     v2 = g * bp
-    lp = v2 + s[1]
-    s[1] = lp + v2
+    lp = v2 + s[k + 1]
+    s[k + 1] = lp + v2
     return x - (r2 - 2.0 * zeta) * bp
 
 

@@ -142,8 +142,9 @@ def selective_step(
     ----------
     state : float64[SELECTIVE_STATE_LEN] from :func:`selective_init`, updated in place.
     cfg : float64[SELECTIVE_CFG_LEN] from :func:`make_selective_cfg`.
-    accel2 : float64[2] surge and sway linear acceleration estimate [m/s^2]
-        (used by the jerk trigger).
+    accel2 : float64[>= 2] surge and sway linear acceleration estimate [m/s^2] in its
+        first two entries (used by the jerk trigger; the kernel passes its 3-DOF IMU
+        vector rather than make a slice every step).
     thrust3 : float64[3] applied thrust X, Y, N [N, N, N m] (used by the thrust
         trigger).
     t : time of this sample [s].

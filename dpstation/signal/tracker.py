@@ -61,7 +61,7 @@ import math
 import numba as nb
 import numpy as np
 
-from dpstation.signal.filters import biquad_step, highpass1_coeffs, lowpass1_coeffs
+from dpstation.signal.filters import biquad_step_at, highpass1_coeffs, lowpass1_coeffs
 
 # Configuration layout ------------------------------------------------------------------
 C_W_HP = 0  # high-pass cut-off [rad/s]
@@ -134,7 +134,10 @@ S_EY = S_PB + 3  # committed averages of yf^2 and xf^2
 S_EX = S_EY + 1
 S_TAU = S_EX + 1  # committed data time in the current schedule [s]
 S_DISTURBED = S_TAU + 1  # 1 while the estimate is held
-TRACKER_STATE_LEN = S_DISTURBED + 1
+# Per-step constants cached with the coefficients for the current dt (no exp per step)
+S_A_MS = S_DISTURBED + 1  # position input: 1 - exp(-w_rms dt)
+S_R_DET = S_A_MS + 1  # force input: 1 - exp(-w_det_avg dt)
+TRACKER_STATE_LEN = S_R_DET + 1
 
 
 def energy_ratio_frequency(
@@ -370,17 +373,17 @@ def tracker_step(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: flo
 def _step_position(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: float) -> float:
     """Algorithm 6.1 on the position input (see the module docstring)."""
     # Step 1: high-pass; coefficients cached for the current dt.
-    c = state[S_HP_C0 : S_HP_C0 + 5]
     if state[S_HP_DT] != dt:
-        highpass1_coeffs(cfg[C_W_HP], dt, c)
+        highpass1_coeffs(cfg[C_W_HP], dt, state[S_HP_C0 : S_HP_C0 + 5])
+        state[S_A_MS] = 1.0 - math.exp(-cfg[C_W_RMS] * dt)
         state[S_HP_DT] = dt
     first = state[S_N_STEPS] < 0.5
     if first:
         # Start the high-pass at rest on the current value: its DC gain is 0, so
         # the DF2T state that outputs 0 for a constant x is z0 = -b0 x.
-        state[S_HP_Z0] = -c[0] * x
+        state[S_HP_Z0] = -state[S_HP_C0] * x
         state[S_HP_Z0 + 1] = 0.0
-    y = biquad_step(c, state[S_HP_Z0 : S_HP_Z0 + 2], x)
+    y = biquad_step_at(state, S_HP_C0, state, S_HP_Z0, x)
     state[S_N_STEPS] += 1.0
     # Step 2: differentiate (backward difference).
     if cfg[C_DIFFERENTIATE] > 0.5:
@@ -393,7 +396,7 @@ def _step_position(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: f
 
     # Running mean square for the hysteresis band: a plain running mean until
     # its memory reaches 1 / w_rms, so the band is sensible from the start.
-    a_ms = max(1.0 - math.exp(-cfg[C_W_RMS] * dt), 1.0 / (state[S_N_STEPS] - 1.0))
+    a_ms = max(state[S_A_MS], 1.0 / (state[S_N_STEPS] - 1.0))
     state[S_MS] += a_ms * (v * v - state[S_MS])
     band = cfg[C_HYST] * math.sqrt(state[S_MS])
 
@@ -463,14 +466,14 @@ def _force_coeffs(state: np.ndarray, cfg: np.ndarray, dt: float) -> None:
     highpass1_coeffs(cfg[C_W_DET_HP], dt, c[5 * SEC_DET_HP : 5 * SEC_DET_HP + 5])
     for s in range(SEC_DET_HP + 1, N_SEC):
         lowpass1_coeffs(cfg[C_W_DET_LP], dt, c[5 * s : 5 * s + 5])
+    state[S_R_DET] = 1.0 - math.exp(-cfg[C_W_DET_AVG] * dt)
     state[S_F_DT] = dt
 
 
 @nb.njit(cache=True)
 def _sec(state: np.ndarray, s: int, x: float) -> float:
     """One step of first-order section ``s`` of the force pre-filter."""
-    c = state[S_F_COEF + 5 * s : S_F_COEF + 5 * s + 5]
-    return biquad_step(c, state[S_F_Z + 2 * s : S_F_Z + 2 * s + 2], x)
+    return biquad_step_at(state, S_F_COEF + 5 * s, state, S_F_Z + 2 * s, x)
 
 
 @nb.njit(cache=True)
@@ -560,7 +563,7 @@ def _step_force(state: np.ndarray, cfg: np.ndarray, u: float, t: float, dt: floa
 
     # Disturbance detector: LF-band power against the wave-band power (running
     # means until their memory reaches 1 / w_det_avg).
-    r = max(1.0 - math.exp(-cfg[C_W_DET_AVG] * dt), 1.0 / state[S_N_STEPS])
+    r = max(state[S_R_DET], 1.0 / state[S_N_STEPS])
     state[S_P_LF] += r * (d * d - state[S_P_LF])
     state[S_P_WF] += r * (yf * yf - state[S_P_WF])
     if state[S_P_LF] > cfg[C_DET_RATIO] * state[S_P_WF]:

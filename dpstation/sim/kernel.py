@@ -40,7 +40,7 @@ from dpstation.model.thrusters import (
     tau_from_feedback_nb,
     thruster_step_lag_nb,
 )
-from dpstation.signal.filters import notch_tv_step_g
+from dpstation.signal.filters import biquad_step_at, notch_tv_step_g
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
 
@@ -296,18 +296,6 @@ def normal_pair(state):
 
 
 @nb.njit(cache=True)
-def biquad_step_j(c, z, j, x):
-    """Transposed direct form II biquad, c = [b0, b1, b2, a1, a2], on the state row z[j].
-
-    The row index instead of a row view: a view made inside the time loop costs a pair
-    of atomic reference-count updates (most of a step, measured)."""
-    y = c[0] * x + z[j, 0]
-    z[j, 0] = c[1] * x - c[3] * y + z[j, 1]
-    z[j, 1] = c[2] * x - c[4] * y
-    return y
-
-
-@nb.njit(cache=True)
 def wrap(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -459,9 +447,14 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     eta, nu, tau, z = s.eta[i], s.nu[i], s.tau[i], s.z[i]
     eta_r, eta_d, v_d, a_d = s.eta_r[i], s.eta_d[i], s.v_d[i], s.a_d[i]
     wave_x, icev_x, buf = s.wave_x[i], s.icev_x[i], s.buf[i]
-    afb_z, iso_z, aff_z, wf_s = s.afb_z[i], s.iso_z[i], s.aff_z[i], s.wf_s[i]
+    # filter states flat (DOF j at 2 j): the filters take offsets, so the time loop makes
+    # no array views (each costs a pair of atomic reference-count updates)
+    afb_z, iso_z = s.afb_z[i].reshape(6), s.iso_z[i].reshape(6)
+    aff_z, wf_s = s.aff_z[i].reshape(6), s.wf_s[i].reshape(30)
     ise, iso, w_hat, omega_hat = s.ise[i], s.iso[i], s.w_hat[i], s.omega_hat[i]
-    trk, sel = s.trk[i], s.sel[i]
+    trk0, trk1, trk2, sel = s.trk[i, 0], s.trk[i, 1], s.trk[i, 2], s.sel[i]
+    x_trk = np.zeros(3)  # tracker inputs
+    w_tan = np.full(3, np.nan)  # notch frequency whose tan(w dt / 2) is in gw
     rs = s.rng[i]
     rsi = s.rng_ice[i]
     rsn = s.rng_sens[i]
@@ -575,8 +568,11 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                 xin = (1.0 - sel_in) * eta_m[j] + sel_in * w_hat[j]
                 if j == 2 and sel_in == 0.0:
                     xin = psi_e  # heading deviation: no wrap jump
-                omega_hat[j] = tracker_step(trk[j], trk_cfg, xin, t, dt)
-            sw = selective_step(sel, sel_cfg, acc_m[:2], tau, t, dt)
+                x_trk[j] = xin
+            omega_hat[0] = tracker_step(trk0, trk_cfg, x_trk[0], t, dt)
+            omega_hat[1] = tracker_step(trk1, trk_cfg, x_trk[1], t, dt)
+            omega_hat[2] = tracker_step(trk2, trk_cfg, x_trk[2], t, dt)
+            sw = selective_step(sel, sel_cfg, acc_m, tau, t, dt)
             if wf_selective != 0:
                 on = sw
                 wf_reason = selective_reason(sel)
@@ -586,11 +582,13 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             g = on * wf_pre
             for j in range(3):
                 w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
-                gw[j] = math.tan(0.5 * w * dt)  # pre-warped gain, shared by the DOF's notches
+                if w != w_tan[j]:  # the estimate moves at zero crossings, not every step
+                    gw[j] = math.tan(0.5 * w * dt)  # pre-warped gain of the DOF's notches
+                    w_tan[j] = w
             if wf_pre != 0:
                 for j in range(3):
-                    ef = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[j], e[j])
-                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[3 + j], nu_t[j])
+                    ef = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * j, e[j])
+                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (3 + j), nu_t[j])
                     e[j] = g * ef + (1.0 - g) * e[j]
                     nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
         else:
@@ -610,19 +608,19 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             g = on * wf_pre
             if wf_pre != 0:
                 for j in range(3):
-                    af = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[9 + j], a_in[j])
-                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[12 + j], v_in[j])
+                    af = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (9 + j), a_in[j])
+                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (12 + j), v_in[j])
                     a_in[j] = g * af + (1.0 - g) * a_in[j]
                     v_in[j] = g * vf + (1.0 - g) * v_in[j]
         for j in range(3):
             acc = -tau_in[j]
             for m in range(3):
                 acc += m_bar[j, m] * a_in[m] + d_bar[j, m] * v_in[m]
-            tau_ff[j] = biquad_step_j(aff_c, aff_z, j, acc) if aff_filtered else acc
+            tau_ff[j] = biquad_step_at(aff_c, 0, aff_z, 2 * j, acc) if aff_filtered else acc
         # acceleration feedback (Chapter 3), h_m(s) then K_m
         if afb_on:
             for j in range(3):
-                a_f[j] = biquad_step_j(afb_c, afb_z, j, acc_m[j])
+                a_f[j] = biquad_step_at(afb_c, 0, afb_z, 2 * j, acc_m[j])
         # predictive pulse (5.9)
         on_p = 1.0 if (pred_t0 <= t < pred_t1) else 0.0
         for j in range(3):
@@ -634,14 +632,14 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             g = on * wf_post
             if wf_post != 0:
                 for j in range(3):
-                    yf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s[6 + j], tau_c[j])
+                    yf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (6 + j), tau_c[j])
                     tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
         # 5. metrics (Section 7.1.7) on the state at t_k
         ise[0] += en * en * dt
         ise[1] += ee * ee * dt
         ise[2] += psi_et * psi_et * dt
         for j in range(3):
-            hp = biquad_step_j(iso_c, iso_z, j, tau[j])
+            hp = biquad_step_at(iso_c, 0, iso_z, 2 * j, tau[j])
             iso[j] += hp * hp * dt
         pos = np.sqrt(en * en + ee * ee)
         if pos > max_pos:

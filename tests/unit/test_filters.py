@@ -297,6 +297,6 @@ def test_notch_with_shared_gain_equals_notch_tv_step_bitwise():
         w = 0.5 + 0.6 * np.sin(0.001 * k)
         x = rng.normal()
         y1 = notch_tv_step(w, 0.1, 1.0, 0.05, s1, x)
-        y2 = notch_tv_step_g(math.tan(0.5 * w * 0.05), 0.1, 1.0, s2, x)
+        y2 = notch_tv_step_g(math.tan(0.5 * w * 0.05), 0.1, 1.0, s2, 0, x)
         assert y1 == y2
     assert np.array_equal(s1, s2)
