@@ -185,6 +185,28 @@ def refer_to_centroids(det: Detections, floes: FloeSnapshot) -> Detections:
                       det.truth_id)
 
 
+def _coarse_gate(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray,
+                 dt: np.ndarray, cfg: TrackerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(track, detection) index pairs that can pass the Mahalanobis gate.
+
+    A conservative pre-gate, exact in what it keeps: nu^T S^-1 nu >= |nu|^2 / lambda_max(S)
+    and lambda_max(S) <= trace(S) for the 2 x 2 innovation covariance S, so a pair with
+    |nu|^2 > gate trace(S) cannot pass the gate. Both sides are cheap for all pairs: the
+    predicted position is p + v dt, and trace(S) = tr P_pp + 2 dt tr P_pv + dt^2 tr P_vv
+    + 2 q dt^3 / 3 + tr R. It replaces predicting n x m 4 x 4 covariances (213 ms for 345
+    tracks) by that for the few pairs near each other.
+    """
+    d = z[None, :, :] - x[:, None, :2] - x[:, None, 2:] * dt[None, :, None]
+    r2 = np.einsum("nmi,nmi->nm", d, d)
+    t_pp = P[:, 0, 0] + P[:, 1, 1]
+    t_pv = P[:, 0, 2] + P[:, 1, 3]
+    t_vv = P[:, 2, 2] + P[:, 3, 3]
+    tr_s = (t_pp[:, None] + 2.0 * dt[None, :] * t_pv[:, None] + dt[None, :] ** 2 * t_vv[:, None]
+            + 2.0 * cfg.q * dt[None, :] ** 3 / 3.0 + (R[:, 0, 0] + R[:, 1, 1])[None, :])
+    # the slack covers rounding between p + v dt here and F x in predict
+    return np.nonzero(r2 <= cfg.gate_chi2 * tr_s * (1.0 + 1e-9) + 1e-12)
+
+
 def tracker_update(
     state: TrackerState, detections: Detections, t: float, cfg: TrackerConfig
 ) -> TrackerState:
@@ -210,21 +232,30 @@ def tracker_update(
     used = np.zeros(m, dtype=bool)
 
     if n and m:
-        # Predict every track to every detection time: (n, m, 4), (n, m, 4, 4).
-        dt = td[None, :] - state.t
-        xp, Pp = predict(x[:, None, :], P[:, None, :, :], dt, cfg.q)
-        nu = z[None, :, :] - xp[..., :2]
-        S = Pp[..., :2, :2] + R[None]
+        ii, jj = _coarse_gate(x, P, z, R, td - state.t, cfg)
+        # Predict the surviving (track, detection) pairs to the detection times.
+        xp, Pp = predict(x[ii], P[ii], td[jj] - state.t, cfg.q)
+        nu = z[jj] - xp[:, :2]
+        S = Pp[:, :2, :2] + R[jj]
         d2 = np.einsum("...i,...ij,...j->...", nu, np.linalg.inv(S), nu)
-        cost = np.where(d2 <= cfg.gate_chi2, d2, _BIG)
-        rows, cols = linear_sum_assignment(cost)
+        g = d2 <= cfg.gate_chi2
+        ii, jj, d2, xp, Pp, nu, S = ii[g], jj[g], d2[g], xp[g], Pp[g], nu[g], S[g]
+        # Global nearest neighbour on the tracks and detections that have a gated pair
+        # (the others could only be assigned at cost _BIG, and are dropped anyway).
+        r_ids, ri = np.unique(ii, return_inverse=True)
+        c_ids, ci = np.unique(jj, return_inverse=True)
+        cost = np.full((len(r_ids), len(c_ids)), _BIG)
+        cost[ri, ci] = d2
+        pair = np.full((len(r_ids), len(c_ids)), -1)
+        pair[ri, ci] = np.arange(len(ii))
+        rows, cols = linear_sum_assignment(cost) if len(ii) else (np.zeros(0, int),) * 2
         ok = cost[rows, cols] < _BIG
-        rows, cols = rows[ok], cols[ok]
         # Kalman update at the detection time, then back on the common clock below.
-        for i, j in zip(rows, cols, strict=True):
-            xi, Pi = xp[i, j], Pp[i, j]
-            K = Pi[:, :2] @ np.linalg.inv(S[i, j])
-            xi = xi + K @ nu[i, j]
+        for k in pair[rows[ok], cols[ok]]:
+            i, j = ii[k], jj[k]
+            xi, Pi = xp[k], Pp[k]
+            K = Pi[:, :2] @ np.linalg.inv(S[k])
+            xi = xi + K @ nu[k]
             ikh = np.eye(4)
             ikh[:, :2] -= K
             # Joseph form: stays symmetric positive definite.

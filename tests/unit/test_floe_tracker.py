@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dpstation.estimation import floe_tracker as ft
 from dpstation.estimation.floe_tracker import (
     TrackerConfig,
     TrackerState,
@@ -137,3 +138,64 @@ def test_radar_and_tracker_on_drifting_field():
     assert len(rep.ids) >= 0.8 * n_floes
     err = np.hypot(*(rep.velocity - cfg.drift_velocity).T)
     assert np.median(err) < 0.05
+
+
+def _all_pairs_assignment(state, det, cfg):
+    """Reference: gate and assign on every (track, detection) pair, no pre-gate."""
+    from scipy.optimize import linear_sum_assignment
+
+    from dpstation.estimation.floe_tracker import measurement_cov
+
+    dt = det.t[None, :] - state.t
+    xp, Pp = predict(state.x[:, None, :], state.P[:, None, :, :], dt, cfg.q)
+    nu = det.position[None, :, :] - xp[..., :2]
+    S = Pp[..., :2, :2] + measurement_cov(det, cfg)[None]
+    d2 = np.einsum("...i,...ij,...j->...", nu, np.linalg.inv(S), nu)
+    cost = np.where(d2 <= cfg.gate_chi2, d2, 1e9)
+    rows, cols = linear_sum_assignment(cost)
+    ok = cost[rows, cols] < 1e9
+    return sorted(zip(state.ids[rows[ok]].tolist(), cols[ok].tolist(), strict=True))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pre_gated_association_equals_all_pairs(seed, monkeypatch):
+    # A dense, jittery scene (tracks a few metres apart, clutter, misses, detections spread
+    # over the scan): the pre-gate must never drop a pair the Mahalanobis gate keeps.
+    rng = np.random.default_rng(seed)
+    n = 120
+    truth = rng.uniform(-150.0, 150.0, (n, 2))
+    vel = rng.normal(0.0, 0.5, (n, 2))
+    cfg = TrackerConfig(sigma_range=0.5, sigma_bearing=np.radians(0.3), sigma_min=0.3,
+                        gate_chi2=25.0)
+    st = TrackerState()
+    for k in range(6):
+        t0 = k * PERIOD
+        seen = rng.random(n) < 0.85
+        ids = np.flatnonzero(seen)
+        td = t0 + rng.uniform(0.0, PERIOD, len(ids))
+        pos = truth[ids] + vel[ids] * (td - t0)[:, None] + rng.normal(0.0, 0.7, (len(ids), 2))
+        clutter = rng.uniform(-150.0, 150.0, (10, 2))
+        p = np.concatenate([pos, clutter])
+        t = np.concatenate([td, t0 + rng.uniform(0.0, PERIOD, 10)])
+        det = Detections(t=t, range=np.hypot(*p.T), bearing=np.arctan2(p[:, 1], p[:, 0]),
+                         position=p, radar_position=np.zeros((len(p), 2)),
+                         scan=np.zeros(len(p), dtype=np.int64),
+                         truth_id=np.concatenate([ids, np.full(10, -1)]))
+        if len(st.ids):
+            want = _all_pairs_assignment(st, det, cfg)
+            new = tracker_update(st, det, t0 + PERIOD, cfg)
+            # every track that got a hit is the one the reference assigned
+            got_hit = set(new.ids[new.misses == 0].tolist()) & set(st.ids.tolist())
+            assert got_hit == {i for i, _ in want}
+            assert len(want) > 0.5 * n  # the scene does exercise the association
+            # and the whole update equals one with the pre-gate keeping every pair
+            with monkeypatch.context() as mp:
+                mp.setattr(ft, "_coarse_gate",
+                           lambda x, P, z, R, dt, c: np.nonzero(np.ones((len(x), len(z)))))
+                ref = tracker_update(st, det, t0 + PERIOD, cfg)
+            np.testing.assert_array_equal(new.ids, ref.ids)
+            np.testing.assert_allclose(new.x, ref.x, rtol=0, atol=1e-9)
+            st = new
+        else:
+            st = tracker_update(st, det, t0 + PERIOD, cfg)
+        truth = truth + vel * PERIOD
