@@ -251,18 +251,18 @@ def tracker_update(
         rows, cols = linear_sum_assignment(cost) if len(ii) else (np.zeros(0, int),) * 2
         ok = cost[rows, cols] < _BIG
         # Kalman update at the detection time, then back on the common clock below.
-        for k in pair[rows[ok], cols[ok]]:
-            i, j = ii[k], jj[k]
-            xi, Pi = xp[k], Pp[k]
-            K = Pi[:, :2] @ np.linalg.inv(S[k])
-            xi = xi + K @ nu[k]
-            ikh = np.eye(4)
-            ikh[:, :2] -= K
-            # Joseph form: stays symmetric positive definite.
-            Pi = ikh @ Pi @ ikh.T + K @ R[j] @ K.T
-            x[i], P[i] = predict(xi, Pi, np.array(t - td[j]), cfg.q)
-            hit[i] = True
-            used[j] = True
+        k = pair[rows[ok], cols[ok]]
+        i, j = ii[k], jj[k]
+        xk, Pk = xp[k], Pp[k]
+        K = Pk[:, :, :2] @ np.linalg.inv(S[k])  # (h, 4, 2), all hits at once
+        xk = xk + np.einsum("hij,hj->hi", K, nu[k])
+        ikh = np.broadcast_to(np.eye(4), Pk.shape).copy()
+        ikh[:, :, :2] -= K
+        # Joseph form: stays symmetric positive definite.
+        Pk = ikh @ Pk @ np.swapaxes(ikh, -1, -2) + K @ R[j] @ np.swapaxes(K, -1, -2)
+        x[i], P[i] = predict(xk, Pk, t - td[j], cfg.q)
+        hit[i] = True
+        used[j] = True
     # Tracks without a hit are propagated from their own time.
     if n:
         miss = ~hit
