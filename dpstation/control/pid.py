@@ -33,8 +33,17 @@ def pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, out):
     kp3, kd3 : (3,) diagonals of the cubic gains.
     out : (3,) receives tau_PID in BODY.
     """
-    c = np.cos(psi_e)
-    s = np.sin(psi_e)
+    pid_force_cs(e, nu_t, z, np.cos(psi_e), np.sin(psi_e), kp, kp3, kd, kd3, ki, out)
+
+
+@nb.njit(cache=True)
+def pid_force_cs(e, nu_t, z, c, s, kp, kp3, kd, kd3, ki, out):
+    """:func:`pid_force` with ``c, s = cos(psi_e), sin(psi_e)`` given.
+
+    The closed loop has cos and sin of psi and psi_d already and forms these by the
+    angle-difference identities: a libm call in the time loop costs more than its own
+    time, since every live floating-point register is saved around it.
+    """
     g0 = 0.0
     g1 = 0.0
     g2 = 0.0

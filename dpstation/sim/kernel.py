@@ -34,7 +34,7 @@ import numba as nb
 import numpy as np
 
 from dpstation.control.allocation import allocate_nb, allocate_pinv_nb, extended_to_demand_nb
-from dpstation.control.pid import pid_force
+from dpstation.control.pid import pid_force_cs
 from dpstation.model.thrusters import (
     KIND_AZIMUTH,
     tau_from_feedback_nb,
@@ -593,7 +593,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
         else:
             wf_reason = 3
-        pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, tau_pid)
+        # cos, sin of psi_e = psi - psi_d from those of psi and psi_d (no third sincos)
+        pid_force_cs(e, nu_t, z, cpm * cd + spm * sd, spm * cd - cpm * sd, kp, kp3, kd, kd3,
+                     ki, tau_pid)
         # AFF (4.2)/(7.1) from the delayed IMU sample
         for j in range(3):
             a_in[j] = buf[r_slot, j]
