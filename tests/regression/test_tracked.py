@@ -30,7 +30,8 @@ def test_predictive_lowers_position_ise_against_aff_alone(runs):
     ise_pred = pred.ise[0] + pred.ise[1]
     assert not aff.diverged and not pred.diverged
     assert ise_pred < ise_aff
-    # the margin measured when the scenario was made was a ratio of 0.40 (seed 1)
+    # measured margin: 0.40 (seed 1) when the scenario was made, 0.45 since the ice-noise
+    # stream change (0.454 +- 0.104 over 8 seeds, docs/predictive.md)
     assert ise_pred / ise_aff < 0.7
     assert pred.max_pos_error < aff.max_pos_error
 
