@@ -516,6 +516,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             buf[w_slot, 3 + j] = nu_m[j]
             buf[w_slot, 6 + j] = tau[j]
         # 3. reference model
+        # reference_step written out: called with its array arguments it cost a third of
+        # a step
         for j in range(3):
             err = eta_r[j] - eta_d[j]
             if j == 2:

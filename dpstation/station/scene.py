@@ -346,13 +346,11 @@ class Scene:
     def update_ice(self, ice: IceScene | None, s: VesselState | None) -> None:
         """New ice picture (2 Hz): floes, radar returns, tracks and predicted impacts."""
         if ice is None:
-            for node in (self.radar, self.track_zone, self.returns, self.track_points,
-                         self.track_vectors, self.impact_paths, self.impacts):
-                node.visible = False
+            self._hide_all((self.radar, self.track_zone, self.returns, self.track_points,
+                            self.track_vectors, self.impact_paths, self.impacts),
+                           self.track_labels + self.impact_labels)
             if self.floes is not None:
                 self.floes.visible = False
-            for lab in self.track_labels + self.impact_labels:
-                self._hide(lab)
             self._beam = None
             self._impact_t = []
             return
@@ -394,10 +392,7 @@ class Scene:
     def _set_tracks(self, ice: IceScene, s: VesselState | None) -> None:
         tr = ice.tracks
         if not tr:
-            for node in (self.track_points, self.track_vectors):
-                node.visible = False
-            for lab in self.track_labels:
-                self._hide(lab)
+            self._hide_all((self.track_points, self.track_vectors), self.track_labels)
             return
         a = np.array([[t.north, t.east, t.v_north, t.v_east] for t in tr], dtype=np.float32)
         p0 = np.column_stack([a[:, :2], np.full(len(a), Z_TRACKS, np.float32)])
@@ -424,10 +419,7 @@ class Scene:
         hits = sorted(ice.impacts, key=lambda i: i.t_impact)
         self._impact_t = []
         if not hits:
-            for node in (self.impacts, self.impact_paths):
-                node.visible = False
-            for lab in self.impact_labels:
-                self._hide(lab)
+            self._hide_all((self.impacts, self.impact_paths), self.impact_labels)
             return
         self.impacts.points = np.array([[i.x, i.y, Z_IMPACTS] for i in hits], np.float32)
         self.impacts.visible = True
@@ -470,6 +462,13 @@ class Scene:
         if not old[2]:
             lab.visible = True
         self._label_cache[key] = (text, pos, True)
+
+    def _hide_all(self, nodes, labels) -> None:
+        """Hide scene nodes and labels (a layer with nothing to show)."""
+        for node in nodes:
+            node.visible = False
+        for lab in labels:
+            self._hide(lab)
 
     def _hide(self, lab: viser.LabelHandle) -> None:
         key = id(lab)
