@@ -44,29 +44,24 @@ def pid_force_cs(e, nu_t, z, c, s, kp, kp3, kd, kd3, ki, out):
     angle-difference identities: a libm call in the time loop costs more than its own
     time, since every live floating-point register is saved around it.
     """
-    g0 = 0.0
-    g1 = 0.0
-    g2 = 0.0
+    # scalars and short partial sums: the loop runs on this function's latency
+    e0, e1, e2 = e[0], e[1], e[2]
+    z0, z1, z2 = z[0], z[1], z[2]
+    v0, v1, v2 = nu_t[0], nu_t[1], nu_t[2]
     # g = Kp e + Kp3 f(e) + Ki z, in the reference-parallel frame
-    for i in range(3):
-        acc = kp3[i] * e[i] * e[i] * e[i]
-        for j in range(3):
-            acc += kp[i, j] * e[j] + ki[i, j] * z[j]
-        if i == 0:
-            g0 = acc
-        elif i == 1:
-            g1 = acc
-        else:
-            g2 = acc
-    # R_e^T g with R_e = R(psi_e)
-    out[0] = -(c * g0 + s * g1)
-    out[1] = -(-s * g0 + c * g1)
-    out[2] = -g2
-    for i in range(3):
-        acc = kd3[i] * nu_t[i] * nu_t[i] * nu_t[i]
-        for j in range(3):
-            acc += kd[i, j] * nu_t[j]
-        out[i] -= acc
+    g0 = (((kp[0, 0] * e0 + kp[0, 1] * e1) + kp[0, 2] * e2)
+          + ((ki[0, 0] * z0 + ki[0, 1] * z1) + ki[0, 2] * z2)) + kp3[0] * (e0 * e0) * e0
+    g1 = (((kp[1, 0] * e0 + kp[1, 1] * e1) + kp[1, 2] * e2)
+          + ((ki[1, 0] * z0 + ki[1, 1] * z1) + ki[1, 2] * z2)) + kp3[1] * (e1 * e1) * e1
+    g2 = (((kp[2, 0] * e0 + kp[2, 1] * e1) + kp[2, 2] * e2)
+          + ((ki[2, 0] * z0 + ki[2, 1] * z1) + ki[2, 2] * z2)) + kp3[2] * (e2 * e2) * e2
+    # R_e^T g with R_e = R(psi_e), minus the damping Kd nu~ + Kd3 nu~^3
+    h0 = ((kd[0, 0] * v0 + kd[0, 1] * v1) + kd[0, 2] * v2) + kd3[0] * (v0 * v0) * v0
+    h1 = ((kd[1, 0] * v0 + kd[1, 1] * v1) + kd[1, 2] * v2) + kd3[1] * (v1 * v1) * v1
+    h2 = ((kd[2, 0] * v0 + kd[2, 1] * v1) + kd[2, 2] * v2) + kd3[2] * (v2 * v2) * v2
+    out[0] = -(c * g0 + s * g1) - h0
+    out[1] = -(-s * g0 + c * g1) - h1
+    out[2] = -g2 - h2
 
 
 def lyapunov_1dof(m: float, kp: float, kp3: float, e: np.ndarray, nu: np.ndarray) -> np.ndarray:

@@ -185,6 +185,13 @@ class State(NamedTuple):
     thr_mask: np.ndarray  # (n, n_thr) 1 healthy, 0 failed
 
 
+#: LLVM fast-math flags of the time loop: fused multiply-add ("contract") and
+#: multiplication by reciprocals ("arcp") cut its instruction count by an eighth. Not
+#: "nnan"/"ninf" (the divergence guard tests for NaN and inf) and not "reassoc" (sums keep
+#: the order written). Results change in the last bits only; runs stay deterministic.
+LOOP_FASTMATH = {"contract", "arcp", "nsz"}
+
+
 # ------------------------------------------------------------------ random numbers
 #
 # Each row has its own SplitMix64 stream (seeded from numpy's SeedSequence in sim.loop),
@@ -270,7 +277,7 @@ def _zig_normal(state, hz):
         hz = _int32(bits)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # as a call, it was a tenth of the step
 def normal_pair(state):
     """(new state, n1, n2): two independent standard normals.
 
@@ -308,6 +315,44 @@ def wrap_small(a):
     while a < -np.pi:
         a += 2.0 * np.pi
     return a
+
+
+# pi/2 split for Cody-Waite reduction: the first 33 bits (so q * _PIO2_HI is exact for
+# the few quadrants a heading spans) and the rest
+_PIO2_HI = 1.57079632673412561417e00
+_PIO2_LO = 6.07710050650619224932e-11
+# Taylor coefficients of sin and cos: on |r| <= pi/4 the first omitted terms are
+# below 1e-19 and 3e-18, so the polynomials are as good as the rounding
+_S1, _S2, _S3, _S4 = -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0
+_S5, _S6, _S7, _S8 = -1.0 / 39916800.0, 1.0 / 6227020800.0, -1.0 / 1307674368000.0, \
+    1.0 / 355687428096000.0
+_C2, _C3, _C4, _C5 = 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0
+_C6, _C7, _C8 = 1.0 / 479001600.0, -1.0 / 87178291200.0, 1.0 / 20922789888000.0
+
+
+@nb.njit(cache=True)
+def sincos(x):
+    """(sin x, cos x), absolute error below 3e-16 for |x| < 1e5; written out to inline.
+
+    A libm call inside the time loop costs more than its own time: every live
+    floating-point register is caller-saved and goes to the stack around it.
+    Reduction by quadrant (Cody-Waite), then Taylor polynomials on [-pi/4, pi/4].
+    """
+    q = np.floor(x * (2.0 / np.pi) + 0.5)
+    r = (x - q * _PIO2_HI) - q * _PIO2_LO
+    r2 = r * r
+    sn = r + r * r2 * (_S1 + r2 * (_S2 + r2 * (_S3 + r2 * (_S4 + r2 * (
+        _S5 + r2 * (_S6 + r2 * (_S7 + r2 * _S8)))))))
+    cs = 1.0 - 0.5 * r2 + r2 * r2 * (_C2 + r2 * (_C3 + r2 * (_C4 + r2 * (
+        _C5 + r2 * (_C6 + r2 * (_C7 + r2 * _C8))))))
+    k = np.int64(q) & 3
+    if k == 0:
+        return sn, cs
+    if k == 1:
+        return cs, -sn
+    if k == 2:
+        return -sn, -cs
+    return -cs, sn
 
 
 @nb.njit(cache=True)
@@ -363,7 +408,7 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
         _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath=LOOP_FASTMATH)
 def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     """All steps of row ``i``; the row's views are taken once, outside the time loop."""
     nbuf = s.buf.shape[1]
@@ -372,8 +417,6 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     nu_t = np.zeros(3)
     tau_pid = np.zeros(3)
     nudot = np.zeros(3)
-    x6 = np.zeros(6)
-    u6 = np.zeros(6)
     xn = np.zeros(6)
     tau_c = np.zeros(3)
     tau_ff = np.zeros(3)
@@ -490,10 +533,12 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                 acc += icev_gain[j] * (ic0 * icev_x[j, 0] + ic1 * icev_x[j, 1]) + icev_offset[j]
             tau_env[j] = acc
         # 2. acceleration (perfect IMU) and the AFF delay line
+        n0, n1, n2 = nu[0], nu[1], nu[2]
+        f0 = (tau[0] + tau_env[0]) - ((d[0, 0] * n0 + d[0, 1] * n1) + d[0, 2] * n2)
+        f1 = (tau[1] + tau_env[1]) - ((d[1, 0] * n0 + d[1, 1] * n1) + d[1, 2] * n2)
+        f2 = (tau[2] + tau_env[2]) - ((d[2, 0] * n0 + d[2, 1] * n1) + d[2, 2] * n2)
         for j in range(3):
-            x6[j] = tau[j] + tau_env[j] - (d[j, 0] * nu[0] + d[j, 1] * nu[1] + d[j, 2] * nu[2])
-        for j in range(3):
-            nudot[j] = m_inv[j, 0] * x6[0] + m_inv[j, 1] * x6[1] + m_inv[j, 2] * x6[2]
+            nudot[j] = (m_inv[j, 0] * f0 + m_inv[j, 1] * f1) + m_inv[j, 2] * f2
         # sensors: white measurement noise on eta, nu and the IMU (perfect when off)
         if sens_on:
             for j in range(3):
@@ -532,11 +577,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         psi = eta[2]
         psi_d = eta_d[2]
         if psi_d != last_psi_d:  # stationkeeping: the desired heading rarely moves
-            cd = np.cos(psi_d)
-            sd = np.sin(psi_d)
+            sd, cd = sincos(psi_d)
             last_psi_d = psi_d
-        cp = np.cos(psi)
-        sp = np.sin(psi)
+        sp, cp = sincos(psi)
         # true deviations (metrics) and measured ones (controller)
         en = eta[0] - eta_d[0]
         ee = eta[1] - eta_d[1]
@@ -545,8 +588,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             dn = eta_m[0] - eta_d[0]
             de = eta_m[1] - eta_d[1]
             psi_e = wrap_small(eta_m[2] - psi_d)
-            cpm = np.cos(eta_m[2])
-            spm = np.sin(eta_m[2])
+            spm, cpm = sincos(eta_m[2])
         else:
             dn, de, psi_e, cpm, spm = en, ee, psi_et, cp, sp
         e[0] = cd * dn + sd * de
@@ -616,10 +658,11 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (12 + j), v_in[j])
                     a_in[j] = g * af + (1.0 - g) * a_in[j]
                     v_in[j] = g * vf + (1.0 - g) * v_in[j]
+        a0, a1, a2 = a_in[0], a_in[1], a_in[2]
+        b0, b1, b2 = v_in[0], v_in[1], v_in[2]
         for j in range(3):
-            acc = -tau_in[j]
-            for m in range(3):
-                acc += m_bar[j, m] * a_in[m] + d_bar[j, m] * v_in[m]
+            acc = (((m_bar[j, 0] * a0 + m_bar[j, 1] * a1) + m_bar[j, 2] * a2)
+                   + ((d_bar[j, 0] * b0 + d_bar[j, 1] * b1) + d_bar[j, 2] * b2)) - tau_in[j]
             tau_ff[j] = biquad_step_at(aff_c, 0, aff_z, 2 * j, acc) if aff_filtered else acc
         # acceleration feedback (Chapter 3), h_m(s) then K_m
         if afb_on:
@@ -679,18 +722,19 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             z[j] += e[j] * dt
         # 6. plant + actuator, exact over the step
         if act_alloc == 0:
-            for j in range(3):
-                x6[j] = nu[j]
-                x6[3 + j] = tau[j]
-                u6[j] = tau_c[j]
-                u6[3 + j] = tau_env[j]
+            # scalars, not copies through 6-vectors (every store to an array makes LLVM
+            # reload every other array, which might alias it)
+            n0, n1, n2 = nu[0], nu[1], nu[2]
+            t0, t1, t2 = tau[0], tau[1], tau[2]
+            c0, c1, c2 = tau_c[0], tau_c[1], tau_c[2]
+            v0, v1, v2 = tau_env[0], tau_env[1], tau_env[2]
             for a in range(3):
-                acc = 0.0
-                for b in range(6):
-                    acc += phi[a, b] * x6[b] + gam[a, b] * u6[b]
-                xn[a] = acc
-            for a in range(3, 6):  # the lag (2.1) is diagonal and sees tau_c only
-                xn[a] = phi[a, a] * x6[a] + gam[a, a - 3] * u6[a - 3]
+                xn[a] = (((phi[a, 0] * n0 + phi[a, 1] * n1) + phi[a, 2] * n2)
+                         + ((phi[a, 3] * t0 + phi[a, 4] * t1) + phi[a, 5] * t2)) + (
+                        ((gam[a, 0] * c0 + gam[a, 1] * c1) + gam[a, 2] * c2)
+                        + ((gam[a, 3] * v0 + gam[a, 4] * v1) + gam[a, 5] * v2))
+            for a in range(3):  # the lag (2.1) is diagonal and sees tau_c only
+                xn[3 + a] = phi[3 + a, 3 + a] * tau[a] + gam[3 + a, a] * tau_c[a]
         else:
             # allocation (QP) -> thruster demands -> thruster dynamics -> generalized force;
             # the applied thrust is held over the step (it is the thrusters' feedback)

@@ -207,13 +207,24 @@ def build_params(rows: Sequence[Row]) -> kernel.Params:
     dts = {r.scenario.dt for r in rows}
     if len(dts) != 1:
         raise ValueError(f"all rows of a batch must share dt, got {sorted(dts)}")
-    per = [_row_params(r) for r in rows]
+    # rows differing only in seed share one parameter dict: stack each distinct dict once
+    # and index (a sweep of 1024 seeds stacks one, not 1024)
+    distinct: dict[tuple[int, int], int] = {}  # by identity: hashing a Scenario is slow
+    per, which = [], []
+    for r in rows:
+        key = (id(r.scenario), id(r.strategy))
+        if key not in distinct:
+            distinct[key] = len(per)
+            per.append(_row_params(r))
+        which.append(distinct[key])
+    idx = np.array(which)
     return kernel.Params(**{
-        k: np.ascontiguousarray(np.stack([np.asarray(p[k]) for p in per]))
+        k: np.ascontiguousarray(np.stack([np.asarray(p[k]) for p in per])[idx])
         for k in kernel.Params._fields
     })
 
 
+@lru_cache(maxsize=1 << 16)
 def seed_state(seed: int, stream: int = 0) -> np.uint64:
     """The kernel's per-row RNG state, derived from a numpy SeedSequence.
 
@@ -229,8 +240,10 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
     """Vessel at rest at the origin, setpoint from the scenario, filters empty."""
     n = len(rows)
     nbuf = int(params.delay.max()) + 1
-    eta_r = np.array([[*r.scenario.reference.setpoint, r.scenario.reference.heading_deg * DEG]
-                      for r in rows])
+    by_scenario = {id(r.scenario): r.scenario for r in rows}  # hashing a Scenario is slow
+    setpoint = {k: (*sc.reference.setpoint, sc.reference.heading_deg * DEG)
+                for k, sc in by_scenario.items()}
+    eta_r = np.array([setpoint[id(r.scenario)] for r in rows])
     z3 = lambda: np.zeros((n, 3))  # noqa: E731
     nthr = len(THRUSTER_NAMES)
     return kernel.State(
@@ -243,8 +256,8 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
         ise=z3(), iso=z3(), max_pos=np.zeros(n), diverged=np.zeros(n, dtype=np.int64),
         tau_c=z3(), tau_env=z3(), tau_ff=z3(),
         aff_z=np.zeros((n, 3, 2)), wf_s=np.zeros((n, 15, 2)),
-        trk=np.stack([np.stack([tracker_init(params.trk_cfg[i])] * 3) for i in range(n)]),
-        sel=np.stack([selective_init(params.sel_cfg[i]) for i in range(n)]),
+        trk=_per_distinct_cfg(params.trk_cfg, lambda c: np.stack([tracker_init(c)] * 3)),
+        sel=_per_distinct_cfg(params.sel_cfg, selective_init),
         wf_on=np.zeros(n), wf_reason=np.zeros(n, dtype=np.int64), omega_hat=np.full((n, 3), np.nan),
         w_hat=z3(),
         f_ext=np.zeros((n, 8)), thr_force=np.zeros((n, nthr)), thr_angle=np.zeros((n, nthr)),
@@ -252,6 +265,20 @@ def initial_state(rows: Sequence[Row], params: kernel.Params) -> kernel.State:
         thr_dforce=np.zeros((n, nthr)), thr_dangle=np.zeros((n, nthr)),
         thr_mask=np.ones((n, nthr)),
     )
+
+
+def _per_distinct_cfg(cfg: np.ndarray, init: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """``np.stack([init(c) for c in cfg])``, calling ``init`` once per distinct row."""
+    slot: dict[bytes, int] = {}
+    made: list[np.ndarray] = []
+    idx = []
+    for c in cfg:
+        key = c.tobytes()
+        if key not in slot:
+            slot[key] = len(made)
+            made.append(init(c))
+        idx.append(slot[key])
+    return np.stack(made)[np.array(idx)]
 
 
 def copy_state(s: kernel.State) -> kernel.State:

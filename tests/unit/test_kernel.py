@@ -144,3 +144,16 @@ def test_varying_ice_has_its_own_noise_stream_and_is_stationary_when_it_acts():
     load = with_ice.log[:, k_on, 16:19] - without.log[:, k_on, 16:19]
     var = load.var(axis=0)
     assert np.all(np.abs(var - 1.0) < 4.0 * np.sqrt(2.0 / 400)), var  # 4 sigma of a variance
+
+
+def test_inline_sincos_matches_libm():
+    """The kernel's own sin/cos (it avoids a libm call in the time loop) agrees with libm
+    to the rounding, over headings many turns out."""
+    from dpstation.sim.kernel import sincos
+
+    x = np.concatenate([np.linspace(-40.0, 40.0, 40001),
+                        np.random.default_rng(3).uniform(-4.0, 4.0, 20000),
+                        [0.0, np.pi, -np.pi, 0.5 * np.pi, 0.25 * np.pi, 1e-300]])
+    got = np.array([sincos(v) for v in x])
+    assert np.abs(got[:, 0] - np.sin(x)).max() <= 3e-16
+    assert np.abs(got[:, 1] - np.cos(x)).max() <= 3e-16
