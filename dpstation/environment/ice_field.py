@@ -276,6 +276,9 @@ class IceField:
         self.set_vessel_pose(eta0, np.zeros(3))
 
         self._buf = pb.Buffer()
+        # The last batch read of the bodies, valid until a body changes: the read after a
+        # step (for recycling) serves the next step's drag and the snapshots in between.
+        self._read_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._contacts = np.zeros((0, 2))
         self._contact_impulses = np.zeros((0, 2))
         self.last_load_uncapped = np.zeros(3)
@@ -370,6 +373,7 @@ class IceField:
         return body, self._make_shape(body, local)
 
     def _register(self, body: pymunk.Body, shape: pymunk.Poly, local: np.ndarray) -> None:
+        self._changed()
         self.space.add(body, shape)
         self._bodies.append(body)
         self._shapes.append(shape)
@@ -456,12 +460,26 @@ class IceField:
         b.angular_velocity = float(nu[2])
 
     def _read(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Batch read of all bodies; returns (ids, float records, slot index per record)."""
+        """Batch read of all bodies; returns (ids, float records, slot index per record).
+
+        Read-only arrays, memoised until :meth:`_changed`. The hull's record may be older
+        than its pose (``set_vessel_pose`` does not invalidate): no reader uses it.
+        """
+        if self._read_cache is not None:
+            return self._read_cache
         self._buf.clear()
         pb.get_space_bodies(self.space, _FIELDS, self._buf)
         ids = np.frombuffer(self._buf.int_buf(), dtype=np.uintp).copy()
         rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(len(ids), -1).copy()
-        return ids, rec, self._slot_of(ids)
+        slots = self._slot_of(ids)
+        for a in (ids, rec, slots):
+            a.flags.writeable = False
+        self._read_cache = (ids, rec, slots)
+        return self._read_cache
+
+    def _changed(self) -> None:
+        """A floe body moved, was added or got a new shape: the next read reads again."""
+        self._read_cache = None
 
     def _slot_of(self, ids: np.ndarray) -> np.ndarray:
         """Slot index of each record (-1 for the hull)."""
@@ -547,6 +565,7 @@ class IceField:
             wbuf.set_float_buf(vel)
             pb.set_space_bodies(self.space, _SET_FIELDS, wbuf)
             del wbuf
+            self._changed()
             v0 = np.array(hb.velocity)
             w0 = hb.angular_velocity
             self.space.step(h)
@@ -669,6 +688,7 @@ class IceField:
     def _respawn(self, i: int, s: float, c: float) -> None:
         cfg = self.cfg
         L = cfg.domain_half_size
+        self._changed()
         body = self._bodies[i]
         shape = self._shapes[i]
         if i not in self._parked:

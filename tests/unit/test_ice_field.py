@@ -42,6 +42,33 @@ def test_same_seed_same_loads_bit_for_bit():
     assert a.tobytes() == b.tobytes()
 
 
+class _AlwaysReads(IceField):
+    """The field with its memoised body read switched off (reads pymunk every time)."""
+
+    def _read(self):
+        self._changed()
+        return super()._read()
+
+
+def test_memoised_body_read_changes_nothing():
+    """Loads, snapshots and recycling with the memoised read equal those of a field that
+    reads the bodies every time, bit for bit, with the hull moving through a dense field
+    long enough for floes to leave the domain and respawn."""
+    cfg = _small_cfg(concentration=0.45, drift_speed=1.5, domain_half_size=80.0)
+    a, b = IceField(cfg, HULL), _AlwaysReads(cfg, HULL)
+    ids0 = set(a.floes().ids.tolist())
+    for k in range(1200):
+        eta = np.array([0.3 * k * 0.05, 0.0, 0.1 + 1e-3 * k])
+        nu = np.array([0.3, 0.05, 1e-3])
+        assert a.step(eta, nu, 0.05).tobytes() == b.step(eta, nu, 0.05).tobytes()
+        if k % 50 == 0:
+            sa, sb = a.floes(), b.floes()
+            assert sa.ids.tobytes() == sb.ids.tobytes()
+            assert sa.vertices.tobytes() == sb.vertices.tobytes()
+            assert sa.velocities.tobytes() == sb.velocities.tobytes()
+    assert set(a.floes().ids.tolist()) != ids0  # floes were recycled on the way
+
+
 def test_same_seed_same_loads_across_processes():
     # Separate processes have different memory layouts (pymunk body ids are pointers).
     code = (
