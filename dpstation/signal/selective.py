@@ -131,7 +131,7 @@ def selective_reason(state: np.ndarray) -> int:
     return int(state[S_REASON])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def selective_step(
     state: np.ndarray, cfg: np.ndarray, accel2: np.ndarray, thrust3: np.ndarray, t: float,
     dt: float,

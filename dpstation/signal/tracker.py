@@ -345,7 +345,10 @@ def smoother_cutoff(cfg: np.ndarray, tau: float) -> float:
     return max(w1, w)
 
 
-@nb.njit(cache=True)
+# The per-step path inlines into the closed loop (numba-level): as calls, the three
+# trackers and the switch spilled the loop's registers every step (the chain cost 1.9x
+# more). The rarely taken steps 6-7 (_accept, _commit) stay calls.
+@nb.njit(cache=True, inline="always")
 def tracker_step(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: float) -> float:
     """Advance the tracker by one sample.
 
@@ -369,7 +372,7 @@ def tracker_step(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: flo
     return _step_position(state, cfg, x, t, dt)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _step_position(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: float) -> float:
     """Algorithm 6.1 on the position input (see the module docstring)."""
     # Step 1: high-pass; coefficients cached for the current dt.
@@ -470,7 +473,7 @@ def _force_coeffs(state: np.ndarray, cfg: np.ndarray, dt: float) -> None:
     state[S_F_DT] = dt
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _sec(state: np.ndarray, s: int, x: float) -> float:
     """One step of first-order section ``s`` of the force pre-filter."""
     return biquad_step_at(state, S_F_COEF + 5 * s, state, S_F_Z + 2 * s, x)
@@ -534,7 +537,7 @@ def _commit(state: np.ndarray, cfg: np.ndarray, t: float, dt: float) -> None:
         state[S_OMEGA] = min(max(w, cfg[C_W_MIN]), cfg[C_W_MAX])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _step_force(state: np.ndarray, cfg: np.ndarray, u: float, t: float, dt: float) -> float:
     """Energy-ratio estimator on the disturbance estimate ``u`` (see ``docs/wave_filter.md``).
 
