@@ -1,8 +1,9 @@
 """Speed of the closed loop: simulated seconds per wall-clock second.
 
-PID+AFF with waves and varying ice (Case 3), one vessel and a batch of 1024, on one
-core (numba kernel, no threads). Peak memory of the batch run from the process'
-maximum resident set size. Prints figures for docs/performance.md.
+PID+AFF with waves and varying ice (Case 3), one vessel (best of 5) and a batch of 1024
+(best of 3, set-up included), on one core (numba kernel, no threads). Peak memory of the
+batch run from the process' maximum resident set size. Prints figures for
+docs/performance.md.
 
     python benchmarks/bench_core.py
 """
@@ -44,7 +45,7 @@ def main() -> None:
           f"python {platform.python_version()}")
     one = bench(1, repeat=5)
     print(f"one vessel : {one:12,.0f} simulated s per wall s")
-    batch = bench(1024, repeat=2)
+    batch = bench(1024, repeat=3)
     print(f"batch 1024 : {batch:12,.0f} simulated s per wall s")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS   : {rss:12,.0f} MB")
