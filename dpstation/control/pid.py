@@ -44,7 +44,7 @@ def pid_force_cs(e, nu_t, z, c, s, kp, kp3, kd, kd3, ki, out):
     angle-difference identities: a libm call in the time loop costs more than its own
     time, since every live floating-point register is saved around it.
     """
-    # scalars and short partial sums: the loop runs on this function's latency
+    # scalars and short partial sums: fewer loads and stores in the time loop
     e0, e1, e2 = e[0], e[1], e[2]
     z0, z1, z2 = z[0], z[1], z[2]
     v0, v1, v2 = nu_t[0], nu_t[1], nu_t[2]
