@@ -198,7 +198,7 @@ def make_pinv_table(kind: np.ndarray, var0: np.ndarray, B: np.ndarray, w: np.nda
     return table
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def allocate_pinv_nb(tau_c, mask, pinv, kind, var0, f_min, f_max, f_out):
     """Fast allocation: the weighted least-norm map of :func:`make_pinv_table`, then each
     thruster clipped to its thrust bounds (azimuth: scaled into ``|F| <= f_max``).
@@ -234,7 +234,7 @@ def allocate_pinv_nb(tau_c, mask, pinv, kind, var0, f_min, f_max, f_out):
 
 
 # --------------------------------------------------------------------------- linear algebra
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _chol(A, n, L):
     """Cholesky ``A = L L^T`` of the leading ``n x n`` block; False if not PD."""
     for j in range(n):
@@ -252,7 +252,7 @@ def _chol(A, n, L):
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _chol_solve(L, n, b, out):
     """Solve ``L L^T out = b`` (leading ``n`` block)."""
     for i in range(n):
@@ -267,7 +267,7 @@ def _chol_solve(L, n, b, out):
         out[i] = t / L[i, i]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def qp_active_set_nb(H, c, G, h, nrow, x, max_iter):
     """Primal active-set solve of ``min 1/2 x'Hx + c'x  s.t.  G x <= h``, in place.
 
@@ -383,7 +383,7 @@ def qp_active_set_nb(H, c, G, h, nrow, x, max_iter):
 
 
 # --------------------------------------------------------------------------- QP assembly
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _main_modes(p, mask):
     """Indices of the main thrusters (``KIND_MAIN``) and their count."""
     idx = np.empty(MAX_MAIN, dtype=np.int64)
@@ -395,7 +395,7 @@ def _main_modes(p, mask):
     return idx, n
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def build_qp_nb(tau_c, angle_prev, mask, dt, p, fwd, H, c, G, h, x0):
     """Assemble the convex QP of one main-propeller mode combination.
 
@@ -527,7 +527,7 @@ def build_qp_nb(tau_c, angle_prev, mask, dt, p, fwd, H, c, G, h, x0):
     return nrow, const
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _mode_feasible(p, mask, i, fwd_bit):
     if mask[i] == 0.0:
         return fwd_bit == 0  # one (arbitrary) mode for a failed main
@@ -536,7 +536,7 @@ def _mode_feasible(p, mask, i, fwd_bit):
     return p.f_max[i] > 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def allocate_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
     """Allocate ``tau_c`` to extended thrust ``out`` (numba; one vessel).
 
@@ -616,7 +616,7 @@ def allocate_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
     return best_j
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, fastmath=False)
 def allocate_batch_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
     """Batched :func:`allocate_nb`: arrays with a leading batch axis, rows in parallel."""
     n = tau_c.shape[0]
@@ -626,7 +626,7 @@ def allocate_batch_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
     return obj
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def extended_to_demand_nb(f, angle_prev, mask, dt, p, force_out, angle_out):
     """Thruster demands (thrust [N], angle [rad]) from extended thrust ``f``.
 

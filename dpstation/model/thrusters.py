@@ -247,12 +247,12 @@ def thruster_state_zeros(n_batch: int, n_thr: int) -> ThrusterState:
     return ThrusterState(z.copy(), z.copy(), z.copy(), z.copy())
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _wrap(a: float) -> float:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def thruster_step_nb(
     force, angle, last_sign, dwell, d_force, d_angle, mask, p, dt,
     force_out, angle_out, last_sign_out, dwell_out,
@@ -270,7 +270,7 @@ def thruster_step_nb(
                          force_out, angle_out, last_sign_out, dwell_out)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def thruster_step_lag_nb(
     force, angle, last_sign, dwell, d_force, d_angle, mask, p, dt, lag,
     force_out, angle_out, last_sign_out, dwell_out,
@@ -323,7 +323,7 @@ def thruster_step_lag_nb(
             angle_out[i] = 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _thruster_step_batch_nb(force, angle, last_sign, dwell, d_force, d_angle, mask, p, dt,
                             fo, ao, lo, wo):
     for b in range(force.shape[0]):
@@ -371,14 +371,14 @@ def thruster_step(
 
 
 # --------------------------------------------------------------------------- forces
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def body_forces_nb(force, angle, p, fx_out, fy_out):
     """BODY force ``(Fx, Fy)`` of each thruster from its feedback (1-D arrays)."""
     for i in range(force.shape[0]):
         fx_out[i], fy_out[i] = _body_force(i, force[i], angle[i], p)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def _body_force(i, force, angle, p):
     """BODY force ``(Fx, Fy)`` of thruster ``i`` with thrust ``force`` at ``angle``."""
     k = p.kind[i]
@@ -390,7 +390,7 @@ def _body_force(i, force, angle, p):
     return force, lift * angle / p.angle_max[i]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def tau_from_feedback_nb(force, angle, p, tau_out):
     """Generalized force ``tau = [X, Y, N]``, ``N = sum(x Fy - y Fx)``, one vessel."""
     tau_out[0] = 0.0
@@ -403,7 +403,7 @@ def tau_from_feedback_nb(force, angle, p, tau_out):
         tau_out[2] += p.x[i] * fy - p.y[i] * fx
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _tau_batch_nb(force, angle, p, out):
     for b in range(force.shape[0]):
         tau_from_feedback_nb(force[b], angle[b], p, out[b])

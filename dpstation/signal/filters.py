@@ -166,7 +166,7 @@ def cascade_response(sections: Sequence[TF], w: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def _tustin_gain(w_warp: float, dt: float) -> float:
     """``k`` in ``s = k (z-1)/(z+1)``; pre-warped at ``w_warp`` (plain 2/dt if w_warp <= 0)."""
     if w_warp <= 0.0:
@@ -174,7 +174,7 @@ def _tustin_gain(w_warp: float, dt: float) -> float:
     return w_warp / math.tan(0.5 * w_warp * dt)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _bilinear2(
     n0: float, n1: float, n2: float, d0: float, d1: float, d2: float, k: float, out: np.ndarray
 ) -> None:
@@ -193,7 +193,7 @@ def _bilinear2(
     out[4] = a2 / a0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _bilinear1(n0: float, n1: float, d0: float, d1: float, k: float, out: np.ndarray) -> None:
     """Map ``(n0 s + n1) / (d0 s + d1)`` by ``s = k (z-1)/(z+1)``; b2 = a2 = 0."""
     a0 = d0 * k + d1
@@ -204,7 +204,7 @@ def _bilinear1(n0: float, n1: float, d0: float, d1: float, k: float, out: np.nda
     out[4] = 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def identity_coeffs(out: np.ndarray) -> None:
     """Fill ``out`` (float64[5]) with the pass-through biquad ``y = x``."""
     out[0] = 1.0
@@ -214,19 +214,19 @@ def identity_coeffs(out: np.ndarray) -> None:
     out[4] = 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def lowpass1_coeffs(w_c: float, dt: float, out: np.ndarray) -> None:
     """Tustin biquad of Eq. (6.1), pre-warped at ``w_c``, written into ``out`` (float64[5])."""
     _bilinear1(0.0, w_c, 1.0, w_c, _tustin_gain(w_c, dt), out)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def highpass1_coeffs(w_c: float, dt: float, out: np.ndarray) -> None:
     """Tustin biquad of ``s / (s + w_c)``, pre-warped at ``w_c``, into ``out`` (float64[5])."""
     _bilinear1(1.0, 0.0, 1.0, w_c, _tustin_gain(w_c, dt), out)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def notch_coeffs(w_n: float, zeta: float, q: float, dt: float, out: np.ndarray) -> None:
     """Tustin biquad of the general notch h_n3, Eq. (6.6), pre-warped at ``w_n``.
 
@@ -286,7 +286,7 @@ def biquad_coeffs_from_tf(
 # --------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def biquad_step(c: np.ndarray, z: np.ndarray, x: float) -> float:
     """One step of a biquad in transposed direct form II.
 
@@ -304,7 +304,7 @@ def biquad_step(c: np.ndarray, z: np.ndarray, x: float) -> float:
     return biquad_step_at(c, 0, z, 0, x)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def biquad_step_at(c: np.ndarray, ci: int, z: np.ndarray, zi: int, x: float) -> float:
     """:func:`biquad_step` with coefficients ``c[ci:ci + 5]`` and state ``z[zi:zi + 2]``.
 
@@ -317,7 +317,7 @@ def biquad_step_at(c: np.ndarray, ci: int, z: np.ndarray, zi: int, x: float) -> 
     return y
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def sos_step(cs: np.ndarray, zs: np.ndarray, x: float) -> float:
     """One step through a cascade of biquads ``cs`` (k, 5) with states ``zs`` (k, 2)."""
     y = x
@@ -326,7 +326,7 @@ def sos_step(cs: np.ndarray, zs: np.ndarray, x: float) -> float:
     return y
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def biquad_steady_state(c: np.ndarray, x: float, z: np.ndarray) -> None:
     """Set ``z`` to the DF2T state of a biquad at rest under a constant input ``x``.
 
@@ -339,7 +339,7 @@ def biquad_steady_state(c: np.ndarray, x: float, z: np.ndarray) -> None:
     z[0] = c[1] * x - c[3] * y + z[1]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _sosfilt_kernel(cs: np.ndarray, x: np.ndarray, z: np.ndarray, y: np.ndarray) -> None:
     n, t_len = x.shape
     for i in range(n):
@@ -380,7 +380,7 @@ def sosfilt_stream(
     return (y[0] if one_d else y), zz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def notch_tv_step(w_n: float, zeta: float, q: float, dt: float, s: np.ndarray, x: float) -> float:
     """One step of the retunable notch h_n3, Eq. (6.6), as a TPT state-variable filter.
 
@@ -407,7 +407,7 @@ def notch_tv_step(w_n: float, zeta: float, q: float, dt: float, s: np.ndarray, x
     return notch_tv_step_g(math.tan(0.5 * w_n * dt), zeta, q, s, 0, x)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, k: int, x: float) -> float:
     """:func:`notch_tv_step` on the memories ``s[k], s[k + 1]`` with ``g = tan(w_n dt / 2)``
     given.
@@ -428,7 +428,7 @@ def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, k: int, x: f
     return x - (r2 - 2.0 * zeta) * bp
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def notch_tv_steady_state(x: float, s: np.ndarray) -> None:
     """Set the :func:`notch_tv_step` state to rest under a constant input ``x``."""
     s[0] = 0.0

@@ -124,14 +124,14 @@ def selective_init(cfg: np.ndarray) -> np.ndarray:
     return state
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def selective_reason(state: np.ndarray) -> int:
     """Reason code of the last :func:`selective_step`: 0 on, 1 before t_init, 2 settling,
     3 disabled."""
     return int(state[S_REASON])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def selective_step(
     state: np.ndarray, cfg: np.ndarray, accel2: np.ndarray, thrust3: np.ndarray, t: float,
     dt: float,

@@ -318,19 +318,19 @@ def tracker_init(cfg: np.ndarray) -> np.ndarray:
     return state
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def tracker_initialised(state: np.ndarray) -> bool:
     """True once the tracker has produced its first frequency estimate."""
     return state[S_INIT] > 0.5
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def tracker_estimate(state: np.ndarray) -> float:
     """Current smoothed estimate [rad/s] without stepping."""
     return state[S_OMEGA]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def smoother_cutoff(cfg: np.ndarray, tau: float) -> float:
     """Cut-off of the step-7 smoother ``tau`` seconds into its schedule [rad/s]."""
     w0 = cfg[C_W_LP_START]
@@ -348,7 +348,7 @@ def smoother_cutoff(cfg: np.ndarray, tau: float) -> float:
 # The per-step path inlines into the closed loop (numba-level): as calls, the three
 # trackers and the switch spilled the loop's registers every step (the chain cost 1.9x
 # more). The rarely taken steps 6-7 (_accept, _commit) stay calls.
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def tracker_step(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: float) -> float:
     """Advance the tracker by one sample.
 
@@ -372,7 +372,7 @@ def tracker_step(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: flo
     return _step_position(state, cfg, x, t, dt)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def _step_position(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: float) -> float:
     """Algorithm 6.1 on the position input (see the module docstring)."""
     # Step 1: high-pass; coefficients cached for the current dt.
@@ -425,7 +425,7 @@ def _step_position(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: f
     return state[S_OMEGA]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _accept(state: np.ndarray, cfg: np.ndarray, w_raw: float, half: float, t: float) -> None:
     """Steps 6-7 for one new half-period ``half`` [s] ending at ``t``."""
     w_lo = cfg[C_W_MIN]
@@ -455,7 +455,7 @@ def _accept(state: np.ndarray, cfg: np.ndarray, w_raw: float, half: float, t: fl
     state[S_OMEGA] = min(max(om, w_lo), w_hi)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _force_coeffs(state: np.ndarray, cfg: np.ndarray, dt: float) -> None:
     """First-order section coefficients of the force pre-filter and detector for ``dt``."""
     c = state[S_F_COEF : S_F_COEF + 5 * N_SEC]
@@ -473,13 +473,13 @@ def _force_coeffs(state: np.ndarray, cfg: np.ndarray, dt: float) -> None:
     state[S_F_DT] = dt
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def _sec(state: np.ndarray, s: int, x: float) -> float:
     """One step of first-order section ``s`` of the force pre-filter."""
     return biquad_step_at(state, S_F_COEF + 5 * s, state, S_F_Z + 2 * s, x)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def invert_ratio(cfg: np.ndarray, r: float) -> float:
     """``w0`` with ``energy_ratio_frequency(w0) = r`` from the cfg table [rad/s].
 
@@ -504,7 +504,7 @@ def invert_ratio(cfg: np.ndarray, r: float) -> float:
     return math.exp(cfg[C_TAB_LOG0] + (lo + f) * cfg[C_TAB_DLOG])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _commit(state: np.ndarray, cfg: np.ndarray, t: float, dt: float) -> None:
     """Fold pending segment A into the averages of ``yf^2``, ``xf^2``; update the estimate."""
     n = state[S_PA + 2]
@@ -537,7 +537,7 @@ def _commit(state: np.ndarray, cfg: np.ndarray, t: float, dt: float) -> None:
         state[S_OMEGA] = min(max(w, cfg[C_W_MIN]), cfg[C_W_MAX])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=False)
 def _step_force(state: np.ndarray, cfg: np.ndarray, u: float, t: float, dt: float) -> float:
     """Energy-ratio estimator on the disturbance estimate ``u`` (see ``docs/wave_filter.md``).
 
@@ -589,7 +589,7 @@ def _step_force(state: np.ndarray, cfg: np.ndarray, u: float, t: float, dt: floa
     return state[S_OMEGA]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def tracker_disturbed(state: np.ndarray) -> bool:
     """Force input: True while the estimate is held because a disturbance was detected."""
     return state[S_DISTURBED] > 0.5
@@ -601,7 +601,7 @@ def tracker_run(cfg: np.ndarray, x: np.ndarray, dt: float, t0: float = 0.0) -> n
     return _tracker_run(state, cfg, np.ascontiguousarray(x, dtype=np.float64), dt, t0)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _tracker_run(state, cfg, x, dt, t0):
     out = np.empty(x.shape[0])
     for k in range(x.shape[0]):

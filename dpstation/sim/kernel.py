@@ -189,6 +189,10 @@ class State(NamedTuple):
 #: multiplication by reciprocals ("arcp") cut its instruction count by an eighth. Not
 #: "nnan"/"ninf" (the divergence guard tests for NaN and inf) and not "reassoc" (sums keep
 #: the order written). Results change in the last bits only; runs stay deterministic.
+#: Only the loop and what numba inlines into it (``inline="always"``) get these flags:
+#: every other jitted function says ``fastmath=False``, since numba otherwise compiles a
+#: callee with its caller's flags and serves that version to direct calls as well (the
+#: results then depended on which was compiled first; tests/unit/test_numba_cache.py).
 LOOP_FASTMATH = {"contract", "arcp", "nsz"}
 
 
@@ -227,7 +231,7 @@ _ZKN, _ZWN, _ZFN = _ziggurat_tables()
 _ZR = 3.442619855899
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _splitmix64(state):
     """SplitMix64: returns (new state, 64 random bits). Scalars, so the state stays in a
     register inside the time loop."""
@@ -238,21 +242,21 @@ def _splitmix64(state):
     return state, z ^ (z >> np.uint64(31))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _uniform(state):
     """(new state, uniform in (0, 1) from the top 53 bits)."""
     state, z = _splitmix64(state)
     return state, ((z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _int32(u):
     """The low 32 bits of ``u`` as a signed integer."""
     v = np.int64(u & np.uint64(0xFFFFFFFF))
     return v - 4294967296 if v >= 2147483648 else v
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _zig_normal(state, hz):
     """(new state, one standard normal) from the signed 32-bit integer ``hz`` (ziggurat)."""
     kn, wn, fn = _ZKN, _ZWN, _ZFN
@@ -277,7 +281,7 @@ def _zig_normal(state, hz):
         hz = _int32(bits)
 
 
-@nb.njit(cache=True, inline="always")  # as a call, it was a tenth of the step
+@nb.njit(cache=True, inline="always", fastmath=False)  # as a call, it was a tenth of the step
 def normal_pair(state):
     """(new state, n1, n2): two independent standard normals.
 
@@ -302,12 +306,12 @@ def normal_pair(state):
 # ------------------------------------------------------------------ small helpers
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def wrap(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def wrap_small(a):
     """Wrap to [-pi, pi) for angles a few turns out at most (cheaper than ``wrap``)."""
     while a >= np.pi:
@@ -330,7 +334,7 @@ _C2, _C3, _C4, _C5 = 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0
 _C6, _C7, _C8 = 1.0 / 479001600.0, -1.0 / 87178291200.0, 1.0 / 20922789888000.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def sincos(x):
     """(sin x, cos x), absolute error below 3e-16 for |x| < 1e5; written out to inline.
 
@@ -355,12 +359,12 @@ def sincos(x):
     return -cs, sn
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _clip(x, lo, hi):
     return min(max(x, lo), hi)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def reference_dof(order, t_c, w_n, zeta, v_max, a_max, err, v_d, a_d, dt):
     """One DOF of the reference model over one step (semi-implicit Euler).
 
@@ -380,7 +384,7 @@ def reference_dof(order, t_c, w_n, zeta, v_max, a_max, err, v_d, a_d, dt):
     return _clip(v_d + a_new * dt, -v_max, v_max), a_new
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d, dt):
     """Advance one vessel's reference model (:func:`reference_dof` per DOF) in place."""
     for j in range(3):
@@ -393,7 +397,7 @@ def reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d, 
     eta_d[2] = wrap_small(eta_d[2])
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath=False)
 def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
     """Advance every row of ``s`` by ``nsteps`` steps of ``dt`` starting at step ``k0``.
 

@@ -63,3 +63,50 @@ def test_the_package_uses_its_source_version_directory():
     got = Path(os.environ["NUMBA_CACHE_DIR"])
     assert got.name == "numba-" + nc.sources_digest(Path(dpstation.__file__).resolve().parent)
     assert numba.config.CACHE_DIR == str(got)
+
+
+def test_every_jitted_function_states_its_fast_math_flags():
+    """numba compiles a callee with its caller's flags unless the callee sets them, and then
+    serves that version to direct calls too: results would depend on compile order."""
+    import re
+
+    import dpstation
+
+    root = Path(dpstation.__file__).resolve().parent
+    missing = [f"{p.relative_to(root)}: {m.group(0)}"
+               for p in root.rglob("*.py")
+               for m in re.finditer(r"@nb\.njit(\([^)]*\))?", p.read_text())
+               if "fastmath" not in (m.group(1) or "")]
+    assert missing == []
+
+
+_STRICT_AFTER_KERNEL = """
+import numpy as np
+from dpstation.sim.loop import rows_for, simulate
+from dpstation.sim.scenario import load_scenario
+from dpstation.signal.filters import biquad_step_at
+simulate(rows_for(load_scenario("scenarios/case3_varying_ice.toml", ["duration=1.0"]))[:1])
+rng = np.random.default_rng(7)
+bad = 0
+for _ in range(2000):
+    c, z0, x = rng.normal(size=5), rng.normal(size=2), float(rng.normal())
+    z = z0.copy()
+    y = biquad_step_at(c, 0, z, 0, x)
+    # the same arithmetic in Python floats: strict IEEE, one rounding per operation
+    y_ref = float(c[0]) * x + float(z0[0])
+    z_ref = float(c[1]) * x - float(c[3]) * y_ref + float(z0[1])
+    bad += (y != y_ref) or (z[0] != z_ref)
+print(bad)
+"""
+
+
+def test_callees_keep_strict_arithmetic_after_the_fast_math_loop_compiled():
+    import subprocess
+    import sys
+
+    import dpstation
+
+    repo = Path(dpstation.__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", _STRICT_AFTER_KERNEL], cwd=repo,
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "0", out.stdout + out.stderr
