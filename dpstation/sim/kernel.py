@@ -186,7 +186,7 @@ class State(NamedTuple):
 
 
 #: LLVM fast-math flags of the time loop: fused multiply-add ("contract") and
-#: multiplication by reciprocals ("arcp") cut its instruction count by an eighth. Not
+#: multiplication by reciprocals ("arcp"), fewer instructions per step. Not
 #: "nnan"/"ninf" (the divergence guard tests for NaN and inf) and not "reassoc" (sums keep
 #: the order written). Results change in the last bits only; runs stay deterministic.
 #: Only the loop and what numba inlines into it (``inline="always"``) get these flags:
@@ -336,7 +336,7 @@ _C6, _C7, _C8 = 1.0 / 479001600.0, -1.0 / 87178291200.0, 1.0 / 20922789888000.0
 
 @nb.njit(cache=True, fastmath=False)
 def sincos(x):
-    """(sin x, cos x), absolute error below 3e-16 for |x| < 1e5; written out to inline.
+    """(sin x, cos x), absolute error below 3e-16 (tested for |x| <= 40); written out to inline.
 
     A libm call inside the time loop costs more than its own time: every live
     floating-point register is caller-saved and goes to the stack around it.
