@@ -9,7 +9,8 @@ Method: one process runs a LiveSim (case 1 scenario plus an ice field of about
   vessel states rendered by the station (``StationApp.frames``);
 - server CPU: ``time.process_time()`` of this process (all its threads: sim,
   render, viser event loop) divided by wall time, in % of one core;
-- at 20x: simulated seconds advanced per wall second, and ticks that overran.
+- at 20x: simulated seconds advanced per wall second (the simulation's clock), ticks that
+  overran and wall time dropped by the catch-up limit.
 
 Usage: ``python benchmarks/bench_station.py [--seconds 20] [--concentration 0.43]``.
 Prints the figures; it asserts nothing (figures go to docs/station.md).
@@ -42,21 +43,36 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _sim_clock(source: LocalSource) -> tuple[float, float]:
+    """(simulated time, wall time it corresponds to), read between ticks.
+
+    Reading the simulation's clock mid-tick would count the tick in progress as lost
+    time (up to a few hundred ms at 20x); between ticks the simulation has covered the
+    wall clock up to the tick's start less what it still owes.
+    """
+    with source._lock:
+        return source._sim.t, source.stats.tick_started - source.stats.owed_seconds
+
+
 def measure(app, source: LocalSource, frames_rx: list[int], seconds: float, sleep) -> dict:
     """Rates and CPU over ``seconds`` of wall time (``sleep`` lets playwright pump events)."""
     f0, r0, st0 = app.frames, frames_rx[0], source.stats.published
-    t_sim0, ov0 = source.latest().t, source.stats.overruns
+    (t_sim0, w_sim0), ov0 = _sim_clock(source), source.stats.overruns
+    d0 = source.stats.dropped_seconds
     c0, w0 = time.process_time(), time.perf_counter()
     sleep(seconds)
     wall = time.perf_counter() - w0
+    t_sim1, w_sim1 = _sim_clock(source)
     return {
         "wall_s": wall,
         "states_published_hz": (source.stats.published - st0) / wall,
         "frames_rendered_hz": (app.frames - f0) / wall,
         "ws_frames_rx_hz": (frames_rx[0] - r0) / wall,
         "server_cpu_pct_one_core": 100 * (time.process_time() - c0) / wall,
-        "sim_speed": (source.latest().t - t_sim0) / wall,
+        "sim_speed": (t_sim1 - t_sim0) / (w_sim1 - w_sim0),
         "overruns": source.stats.overruns - ov0,
+        "dropped_wall_s": source.stats.dropped_seconds - d0,
+        "owed_wall_s_at_end": source.stats.owed_seconds,
     }
 
 

@@ -84,6 +84,38 @@ class LiveSimLike(Protocol):
     def alarms(self) -> AlarmList: ...
 
 
+CATCH_UP_S = 2.0
+"""Wall time [s] a late worker still makes up; a longer stall is dropped, not replayed."""
+
+
+def pace(debt: float, gap: float, tick: float, catch_up_s: float) -> tuple[float, float, float]:
+    """Wall time to simulate this tick, the debt carried on, and the time dropped.
+
+    The worker owes the simulation every wall second that passed. A tick advances by at
+    most five nominal ticks, so a late tick (the browser or the GIL held the thread for a
+    few hundred ms) is made up over the next ticks in short bursts instead of one long
+    one, and the interface stays live meanwhile. Debt beyond ``catch_up_s`` (a debugger,
+    a suspended laptop) is dropped so that no burst of minutes follows.
+
+    Parameters
+    ----------
+    debt : wall time owed from earlier ticks [s].
+    gap : wall time since the previous tick [s].
+    tick : nominal tick period [s].
+    catch_up_s : most wall time owed [s].
+
+    Returns
+    -------
+    advance, debt, dropped : wall time to simulate now, owed afterwards, and given up [s];
+        ``advance + debt + dropped`` equals the old debt plus ``gap``.
+    """
+    owed = debt + max(0.0, gap)
+    advance = min(owed, 5.0 * tick)
+    owed -= advance
+    dropped = max(0.0, owed - catch_up_s)
+    return advance, owed - dropped, dropped
+
+
 @dataclass
 class SourceStats:
     """Counters of a :class:`LocalSource`, read by the benchmark and the tests.
@@ -96,6 +128,11 @@ class SourceStats:
     published_alarms : alarm lists published (only when they changed).
     overruns : ticks that started more than one tick late (the simulation fell behind).
     step_seconds : wall time spent inside ``step_wall`` [s].
+    dropped_seconds : wall time not simulated because the worker fell more than
+        ``CATCH_UP_S`` behind (a stall: debugger, suspended laptop) [s].
+    owed_seconds : wall time not yet simulated, to be made up by the next ticks [s].
+    tick_started : ``time.perf_counter()`` at the start of the latest tick [s]; the
+        simulation has then covered the wall clock up to ``tick_started - owed_seconds``.
     wall_seconds : wall time since the worker started [s].
     """
 
@@ -105,6 +142,9 @@ class SourceStats:
     published_alarms: int = 0
     overruns: int = 0
     step_seconds: float = 0.0
+    dropped_seconds: float = 0.0
+    owed_seconds: float = 0.0
+    tick_started: float = 0.0
     wall_seconds: float = 0.0
 
 
@@ -187,6 +227,7 @@ class LocalSource(SourceBase):
         self._stop = threading.Event()
         self._error: BaseException | None = None
         self.stats = SourceStats()
+        self.catch_up_s = CATCH_UP_S
 
     # ------------------------------------------------------------ protocol
 
@@ -242,13 +283,15 @@ class LocalSource(SourceBase):
     def _run(self) -> None:
         t0 = last = time.perf_counter()
         deadline = t0
+        debt = 0.0
         try:
             while not self._stop.is_set():
                 now = time.perf_counter()
                 # Advance by the wall time that really passed (not the nominal tick), so a
-                # late tick does not lose simulated time; clamp it so a stall (debugger,
-                # suspended laptop) does not turn into a burst of steps.
-                self._tick(min(now - last, 5 * self.tick))
+                # late tick does not lose simulated time.
+                advance, debt, dropped = pace(debt, now - last, self.tick, self.catch_up_s)
+                self.stats.dropped_seconds += dropped
+                self._tick(advance, now, debt)
                 last = now
                 deadline += self.tick
                 now = time.perf_counter()
@@ -262,11 +305,13 @@ class LocalSource(SourceBase):
         except BaseException as exc:  # noqa: BLE001 - recorded; connected() turns False
             self._error = exc
 
-    def _tick(self, dt_wall: float | None = None) -> None:
+    def _tick(self, dt_wall: float | None = None, started: float = 0.0,
+              owed: float = 0.0) -> None:
         st = self.stats
         st.ticks += 1
         state = ice = alarms = None
         with self._lock:
+            st.tick_started, st.owed_seconds = started, owed  # with the step they describe
             t = time.perf_counter()
             self._sim.step_wall(self.tick if dt_wall is None else dt_wall)
             st.step_seconds += time.perf_counter() - t

@@ -10,11 +10,13 @@ import math
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dpstation.link import messages as msg
 from dpstation.sim.live import LiveSim
 from dpstation.sim.scenario import load_scenario
-from dpstation.station.source import LocalSource, StateSource
+from dpstation.station.source import LocalSource, StateSource, pace
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "case1_sideways.toml"
 
@@ -135,3 +137,39 @@ def test_thread_runs_and_stops(source: LocalSource) -> None:
     finally:
         source.stop()
     assert not source.connected()
+
+
+def _replay(gaps: list[float], tick: float = 0.05, catch_up_s: float = 2.0):
+    """Feed wall gaps through ``pace`` as the worker does; return advances, debt, dropped."""
+    debt, dropped, advances = 0.0, 0.0, []
+    for gap in gaps:
+        a, debt, d = pace(debt, gap, tick, catch_up_s)
+        advances.append(a)
+        dropped += d
+    return advances, debt, dropped
+
+
+def test_pace_makes_up_a_late_tick_in_short_bursts() -> None:
+    # A 450 ms stall among 40 ms ticks (the worker runs a little ahead of its 50 ms
+    # schedule after falling behind): nothing is lost, no tick advances more than 5 ticks.
+    gaps = [0.05] * 20 + [0.45] + [0.04] * 40
+    advances, debt, dropped = _replay(gaps)
+    assert dropped == 0.0
+    assert max(advances) == pytest.approx(0.25)
+    assert sum(advances) + debt == pytest.approx(sum(gaps), abs=1e-12)
+    assert debt == pytest.approx(0.0, abs=1e-12)  # made up within the 40 ticks
+
+
+def test_pace_drops_a_stall_beyond_the_catch_up_limit() -> None:
+    advances, debt, dropped = _replay([0.05, 10.0])
+    assert advances == [0.05, 0.25]
+    assert debt == pytest.approx(2.0)
+    assert dropped == pytest.approx(10.0 - 0.25 - 2.0)
+
+
+@given(st.lists(st.floats(0.0, 3.0), max_size=60), st.floats(0.0, 5.0))
+def test_pace_accounts_for_every_wall_second(gaps: list[float], catch_up_s: float) -> None:
+    advances, debt, dropped = _replay(gaps, catch_up_s=catch_up_s)
+    assert sum(advances) + debt + dropped == pytest.approx(sum(gaps), abs=1e-9)
+    assert all(0.0 <= a <= 0.25 + 1e-12 for a in advances)
+    assert 0.0 <= debt <= catch_up_s + 1e-12
