@@ -36,7 +36,7 @@ def pid_force(e, nu_t, z, psi_e, kp, kp3, kd, kd3, ki, out):
     pid_force_cs(e, nu_t, z, np.cos(psi_e), np.sin(psi_e), kp, kp3, kd, kd3, ki, out)
 
 
-@nb.njit(cache=True, fastmath=False)
+@nb.njit(cache=True, inline="always", fastmath=False)
 def pid_force_cs(e, nu_t, z, c, s, kp, kp3, kd, kd3, ki, out):
     """:func:`pid_force` with ``c, s = cos(psi_e), sin(psi_e)`` given.
 

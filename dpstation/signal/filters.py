@@ -304,7 +304,7 @@ def biquad_step(c: np.ndarray, z: np.ndarray, x: float) -> float:
     return biquad_step_at(c, 0, z, 0, x)
 
 
-@nb.njit(cache=True, fastmath=False)
+@nb.njit(cache=True, inline="always", fastmath=False)
 def biquad_step_at(c: np.ndarray, ci: int, z: np.ndarray, zi: int, x: float) -> float:
     """:func:`biquad_step` with coefficients ``c[ci:ci + 5]`` and state ``z[zi:zi + 2]``.
 
@@ -407,7 +407,7 @@ def notch_tv_step(w_n: float, zeta: float, q: float, dt: float, s: np.ndarray, x
     return notch_tv_step_g(math.tan(0.5 * w_n * dt), zeta, q, s, 0, x)
 
 
-@nb.njit(cache=True, fastmath=False)
+@nb.njit(cache=True, inline="always", fastmath=False)
 def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, k: int, x: float) -> float:
     """:func:`notch_tv_step` on the memories ``s[k], s[k + 1]`` with ``g = tan(w_n dt / 2)``
     given.
