@@ -7,10 +7,12 @@ nothing. It is not thread-safe: its owner serialises calls.
 
 While an ice field is on, the radar, the floe tracker and the impact prediction
 run with it (:mod:`dpstation.sim.sensing`), and :meth:`LiveSim.ice_scene`
-carries their picture. With the predictive feedforward on, the earliest
-tracked impact sets the pulse (5.9) as in ``dpstation.sim.tracked``
-(docs/predictive.md, "Tracked mode"), unless an injected impact is pending
-(then its known force and time set it, the thesis' oracle mode).
+carries their picture. With the predictive feedforward on and a strategy in
+tracked mode, the predicted floe impacts are planned and commanded by the same
+code as the batch runs of ``dpstation.sim.tracked`` (the pulse pair or the
+single pulse (5.9), docs/predictive.md, "Tracked mode"), unless an injected
+impact is pending (then its known force and time set the pulse, the thesis'
+oracle mode).
 """
 
 from __future__ import annotations
@@ -23,13 +25,19 @@ import numpy as np
 
 from dpstation.environment.ice import impact_force
 from dpstation.environment.waves import discrete_wave_model, wave_spectrum_params
-from dpstation.estimation.impact import predictive_force
 from dpstation.link import messages as msg
 from dpstation.sim import kernel
 from dpstation.sim.alarms import AlarmBook
 from dpstation.sim.loop import build_params, copy_state, initial_state, rows_for, thruster_model
 from dpstation.sim.scenario import DEG, THRUSTER_NAMES, Scenario, ScenarioError, load_scenario
 from dpstation.sim.sensing import IceSensing, SensingConfig
+from dpstation.sim.tracked import (
+    PulsePlan,
+    TrackedConfig,
+    predict_floe_impacts,
+    pulse_command,
+    update_plans,
+)
 
 #: Kernel parameters that make up a controller strategy (switched together).
 STRATEGY_FIELDS = ("kp", "kd", "ki", "kp3", "kd3", "aff_gain", "m_bar", "d_bar", "delay",
@@ -40,12 +48,10 @@ SPEEDS_MAX = 50.0
 MAX_SETPOINT_OFFSET = 1000.0  # m from the origin
 IMPACT_LEAD = 10.0  # s between an injected impact being "seen" and hitting
 REASONS = {0: "", 1: "initialising", 2: "disturbance detected", 3: "disabled"}
-#: Tracked-mode pulse: impacts further ahead are not acted on [s] (as TrackedConfig.horizon).
-PULSE_HORIZON = 30.0
-#: Tracked-mode pulse: predicted impacts below this force are ignored [N]. Small floes
-#: of a drifting field hit all the time; pulsing for each makes it worse
-#: (docs/predictive.md, "Tracked mode").
-PULSE_MIN_FORCE = 5.0e4
+#: Tracked mode: floes predicted to give a smaller impulse are not acted on [N s], whatever
+#: the strategy's ``min_impulse`` says. Small floes of a drifting field hit all the time;
+#: pulsing for each makes it worse (docs/predictive.md, "Tracked mode").
+PULSE_MIN_IMPULSE = 5.0e4
 #: Radar evaluation interval of the live sensing [s] (rounded to whole control steps).
 RADAR_DT = 1.25
 
@@ -130,7 +136,11 @@ class LiveSim:
         self._radar_every = max(1, round(RADAR_DT / scenario.dt))
         self._radar_next_k = 0
         self._pulse_source = ""  # "oracle" | "tracked" | "": what set the predictive pulse
-        self._pulse_track = -1
+        self._plans: dict[int, PulsePlan] = {}  # tracked mode: floe id -> its pulse plan
+        self._field_cfg = None
+        self._tcfg: tuple = (None, None)  # (key, TrackedConfig) of _tracked_cfg
+        # the AFF's disturbance estimate over the last second (a lead ends when it shows)
+        self._w_ring = np.zeros((max(1, round(TrackedConfig.detect_window / scenario.dt)), 3))
         ref = scenario.reference
         third = ref.model == "third_order"
         self.reference = msg.ReferenceModelState(
@@ -166,13 +176,24 @@ class LiveSim:
                              self._empty_log, 1, *self._tp_ap)
             self.k += nsteps
         else:
+            p, ring = self.params, self._w_ring
             for _ in range(nsteps):
                 if self.sensing is not None and self.k >= self._radar_next_k:
                     self._sense()
-                self.params.ext_tau[0] = self.ice_field.step(self.state.eta[0],
-                                                              self.state.nu[0], self.dt)
-                kernel.run_steps(self.params, self.state, self.k, 1, self.dt,
-                                 self._empty_log, 1, *self._tp_ap)
+                tcfg = self._tracked_cfg()
+                if tcfg is not None:
+                    # the kernel's pulse window stays open; the plans' command is the pulse
+                    p.pred_t0[0], p.pred_t1[0] = -math.inf, math.inf
+                    p.pred_tau[0] = pulse_command(self._plans, self.t, self.dt, tcfg,
+                                                  ring.sum(axis=0) * self.dt)
+                    self._pulse_source = "tracked"
+                elif self._pulse_source == "tracked":
+                    self._clear_pulse()
+                p.ext_tau[0] = self.ice_field.step(self.state.eta[0], self.state.nu[0],
+                                                   self.dt)
+                kernel.run_steps(p, self.state, self.k, 1, self.dt, self._empty_log, 1,
+                                 *self._tp_ap)
+                ring[self.k % len(ring)] = self.state.tau_ff[0]  # (4.2): the disturbance
                 self.k += 1
         self._update_alarms()
 
@@ -320,50 +341,45 @@ class LiveSim:
             raise Refused(f"unsupported command {type(cmd).__name__}")
 
     def _sense(self) -> None:
-        """One radar interval of the live sensing; after a full turn, re-plan the pulse."""
+        """One radar interval of the live sensing; after a full turn, re-plan the pulses."""
         self._radar_next_k = self.k + self._radar_every
         t = self.t
-        if self.sensing.observe(t, self.state.eta[0].copy(), self.ice_field.floes()):
-            self._plan_tracked_pulse(t)
+        eta, snap = self.state.eta[0].copy(), self.ice_field.floes()
+        if self.sensing.observe(t, eta, snap):
+            tcfg = self._tracked_cfg()
+            if tcfg is not None:
+                pred = predict_floe_impacts(self.sensing.tracks, snap, eta,
+                                            self.state.nu[0].copy(), t, self.sensing.hull,
+                                            tcfg, self.dt)
+                update_plans(self._plans, pred, t, tcfg, self.dt)
 
-    def _plan_tracked_pulse(self, t: float) -> None:
-        """Tracked-mode pulse (5.9) for the earliest predicted impact, as in ``sim.tracked``.
+    def _tracked_cfg(self) -> TrackedConfig | None:
+        """Pulse settings of the tracked mode when it acts now, else None.
 
-        Re-planned every radar turn until the pulse starts; a running pulse is never
-        changed; a planned pulse whose impact went away is cancelled. An injected
-        impact that is still ahead (oracle mode) takes precedence.
+        It acts while the predictive feedforward is on, the strategy is in tracked mode,
+        the ice field (and so the sensing) is on, and no injected impact is pending
+        (oracle mode takes precedence).
         """
-        p = self.params
-        if not self.predictive or (self._pulse_source == "oracle" and t < p.pred_t1[0]):
-            return
-        if p.pred_t0[0] <= t < p.pred_t1[0]:
-            return  # running
-        pr = self.scenario.strategies[self.strategy].predictive
-        if pr.mode != "tracked":
-            # Opt-in: this is the single pulse (5.9), which docs/predictive.md shows to
-            # raise the ISE against floes (the batch runs use the impulse-neutral pair);
-            # otherwise the live station shows the predictions and acts on injected
-            # impacts only.
-            return
-        im = self.sensing.upcoming(t)
-        ok = np.flatnonzero((im.t - t < PULSE_HORIZON) & (im.force >= PULSE_MIN_FORCE))
-        if len(ok) and im.t[ok[0]] - t > pr.gamma_t:
-            i = ok[0]
-            tau = predictive_force(np.array(pr.gamma_f * im.force[i]),
-                                   np.array(im.theta_aoi[i]), np.asarray(im.r_cg[i]))
-            p.pred_tau[0] = np.asarray(tau, dtype=float).reshape(3)
-            if abs(p.pred_tau[0, 2]) < pr.moment_threshold:
-                p.pred_tau[0, 2] = 0.0
-            p.pred_t0[0], p.pred_t1[0] = im.t[i] - pr.gamma_t, im.t[i]
-            self._pulse_source, self._pulse_track = "tracked", int(im.track_id[i])
-        elif p.pred_t0[0] > t:  # the predicted impact went away (or is too close): cancel
-            self._clear_pulse()
+        st = self.scenario.strategies[self.strategy]
+        pr = st.predictive
+        if (not self.predictive or pr.mode != "tracked" or self.sensing is None
+                or (self._pulse_source == "oracle" and self.t < self.params.pred_t1[0])):
+            return None
+        key = (id(self.scenario), self.strategy, id(self._field_cfg))
+        if self._tcfg[0] != key:  # built once per strategy and field, not every step
+            self._tcfg = key, TrackedConfig(
+                ice=self._field_cfg, predictive=True, shape=pr.shape, gamma_t=pr.gamma_t,
+                gamma_f=pr.gamma_f, horizon=pr.horizon,
+                min_impulse=max(pr.min_impulse, PULSE_MIN_IMPULSE), mass_error=pr.mass_error,
+                lag=tuple(self.scenario.actuator.time_constants), delay=st.aff.delay)
+        return self._tcfg[1]
 
     def _clear_pulse(self) -> None:
         p = self.params
         p.pred_tau[0] = 0.0
         p.pred_t0[0] = p.pred_t1[0] = math.inf
-        self._pulse_source, self._pulse_track = "", -1
+        self._pulse_source = ""
+        self._plans = {}
 
     def _schedule_predictive(self) -> None:
         """Oracle predictive pulse (5.9) for an injected impact that has not hit yet."""
@@ -376,7 +392,8 @@ class LiveSim:
             if abs(p.pred_tau[0, 2]) < pr.moment_threshold:
                 p.pred_tau[0, 2] = 0.0
             p.pred_t0[0], p.pred_t1[0] = self._impact_t - pr.gamma_t, self._impact_t
-            self._pulse_source, self._pulse_track = "oracle", -1
+            self._pulse_source = "oracle"
+            self._plans = {}
         else:
             # the tracked mode plans again at the next radar turn
             self._clear_pulse()
@@ -400,9 +417,11 @@ class LiveSim:
                              seed=self.scenario.seed)
         hull = HullGeometry()
         self.ice_field = IceField(cfg, hull, eta0=self.state.eta[0].copy())
-        self._ice_cfg = cmd
-        # Radar, tracker and impact prediction run whenever the field is on.
-        self.sensing = IceSensing(SensingConfig(radar_dt=self._radar_every * self.dt), hull,
+        self._ice_cfg, self._field_cfg = cmd, cfg
+        # Radar, tracker and impact prediction run whenever the field is on; centroid
+        # fixes, as the tracked mode's planning expects (sim.tracked)
+        self.sensing = IceSensing(SensingConfig(radar_dt=self._radar_every * self.dt,
+                                                centroid_fixes=True), hull,
                                   seed=self.scenario.seed, t0=self.t)
         self._radar_next_k = self.k
         if self._pulse_source == "tracked":
@@ -549,13 +568,14 @@ class LiveSim:
         first = {}  # track id -> index of its impact
         for i, tid in enumerate(im.track_id.tolist()):
             first.setdefault(tid, i)
-        pulse_planned = self._pulse_source == "tracked" and self.params.pred_t1[0] > t
+        planned = {fid for fid, pl in self._plans.items() if pl.phase != "done"} if (
+            self._pulse_source == "tracked") else set()
         impacts = [
             msg.Impact(track_id=int(im.track_id[i]), t_impact=float(im.t[i] - t),
                        x=float(im.p_body[i, 0]), y=float(im.p_body[i, 1]),
                        north=float(im.p_ned[i, 0]), east=float(im.p_ned[i, 1]),
                        force=float(im.force[i]), angle=float(im.theta_aoi[i]),
-                       planned=bool(pulse_planned and im.track_id[i] == self._pulse_track))
+                       planned=int(im.floe_id[i]) in planned)
             for i in range(len(im))
         ]
         rep = sensing.report(t)

@@ -49,6 +49,7 @@ from dpstation.estimation.floe_tracker import (
     TrackerConfig,
     TrackerState,
     TrackReport,
+    refer_to_centroids,
     track_report,
     tracker_update,
 )
@@ -70,6 +71,10 @@ class SensingConfig:
     track_range : detections farther than this from CO are not tracked [m].
     horizon : impacts further ahead are not reported [s].
     contact_time : contact duration of the force estimate [s].
+    centroid_fixes : refer the tracker's fixes from the floes' closest points to their
+        centroids (``floe_tracker.refer_to_centroids``): unbiased track velocities, and
+        the tracks ``sim.tracked``'s pulse planning expects. The displayed returns stay
+        the radar's.
     """
 
     radar: RadarConfig = field(default_factory=RadarConfig)
@@ -78,6 +83,7 @@ class SensingConfig:
     track_range: float = 120.0
     horizon: float = 60.0
     contact_time: float = 1.0
+    centroid_fixes: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.radar_dt < self.radar.period:
@@ -173,7 +179,7 @@ def match_floes(points: np.ndarray, snap: FloeSnapshot, margin: float = 5.0) -> 
 
 def predict_track_impacts(rep: TrackReport, snap: FloeSnapshot, eta: np.ndarray, t: float,
                           hull: HullGeometry, horizon: float,
-                          contact_time: float = 1.0) -> Impacts:
+                          contact_time: float = 1.0, centroid_tracks: bool = False) -> Impacts:
     """Impacts of the tracks in ``rep`` (all at time ``t``) on the hull at pose ``eta``.
 
     Parameters
@@ -185,6 +191,8 @@ def predict_track_impacts(rep: TrackReport, snap: FloeSnapshot, eta: np.ndarray,
     hull : hull geometry.
     horizon : impacts later than ``t + horizon`` are dropped [s].
     contact_time : contact duration of the force estimate [s].
+    centroid_tracks : the tracks follow the floes' centroids (else their closest points):
+        each is matched to the floe with the nearest centroid.
 
     Returns
     -------
@@ -193,9 +201,13 @@ def predict_track_impacts(rep: TrackReport, snap: FloeSnapshot, eta: np.ndarray,
     if len(rep.ids) == 0 or len(snap.ids) == 0:
         return Impacts.empty()
     # A floe's points are all at least as far from CO as its closest point (the tracked
-    # one), so a track farther than its speed times the horizon plus the hull's reach
-    # (and a margin for the tracking error) cannot hit in time.
+    # one; a centroid track is a floe radius further in), so a track farther than its
+    # speed times the horizon plus the hull's reach (and a margin for the tracking error)
+    # cannot hit in time.
     reach = float(np.max(np.hypot(*outline(hull).T))) + 10.0
+    if centroid_tracks:
+        rel = snap.vertices - snap.positions[:, None, :]
+        reach += float(np.max(np.hypot(rel[..., 0], rel[..., 1])))
     dist = np.hypot(*(rep.position - np.asarray(eta[:2])).T)
     speed = np.hypot(*(rep.velocity).T)
     cand = np.flatnonzero(dist - reach <= speed * horizon)
@@ -204,7 +216,11 @@ def predict_track_impacts(rep: TrackReport, snap: FloeSnapshot, eta: np.ndarray,
     rep = TrackReport(*(getattr(rep, f)[cand] for f in (
         "ids", "position", "velocity", "age", "quality", "cov_trace", "confirmed")))
     n = len(cand)
-    j = match_floes(rep.position, snap)
+    if centroid_tracks:
+        d = rep.position[:, None, :] - snap.positions[None, :, :]
+        j = np.argmin(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1)
+    else:
+        j = match_floes(rep.position, snap)
     verts = snap.vertices[j]  # (n, kmax, 2), padding repeats the last vertex
     kmax = verts.shape[1]
     vel = np.repeat(rep.velocity, kmax, axis=0)
@@ -291,9 +307,11 @@ class IceSensing:
             near = det.range <= cfg.track_range
             if np.any(near):
                 idx = np.flatnonzero(near)
-                self._turn.append(Detections(*(getattr(det, f)[idx] for f in (
+                det = Detections(*(getattr(det, f)[idx] for f in (
                     "t", "range", "bearing", "position", "radar_position", "scan",
-                    "truth_id"))))
+                    "truth_id")))
+                self._turn.append(refer_to_centroids(det, snap) if cfg.centroid_fixes
+                                  else det)
         if self.radar.scan == scan:
             return False
         self.tracks = tracker_update(self.tracks, Detections.concat(self._turn), t,
@@ -302,7 +320,7 @@ class IceSensing:
         self.turns += 1
         rep = track_report(self.tracks, t)
         self.impacts = predict_track_impacts(rep, snap, eta, t, self.hull, cfg.horizon,
-                                             cfg.contact_time)
+                                             cfg.contact_time, cfg.centroid_fixes)
         return True
 
     def bearing(self, t: float | None = None) -> float:

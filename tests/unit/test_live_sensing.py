@@ -124,12 +124,13 @@ def test_match_floes_picks_the_nearest_outline() -> None:
 # ----------------------------------------------------------------- through LiveSim
 
 
-def _live_with_floe(diameter: float, east0: float,
-                    exact: bool = False) -> tuple[LiveSim, float]:
+def _live_with_floe(diameter: float, east0: float, exact: bool = False,
+                    centroid: bool = False) -> tuple[LiveSim, float]:
     """Station scenario, calm sea, an empty field drifting west and one octagonal floe.
 
     ``exact``: a radar without noise, so the tracked velocity is the true one and the
-    predicted time can be held to the geometry closely.
+    predicted time can be held to the geometry closely; ``centroid``: its fixes referred
+    to the floe centroid (as the live default).
     """
     sim = LiveSim(load_scenario(SCENARIOS / "station.toml"), scenario_dir=SCENARIOS)
     assert sim.handle(m.SetWaves(hs=0.0, w0=1.1)).accepted
@@ -139,7 +140,7 @@ def _live_with_floe(diameter: float, east0: float,
     sim.ice_field.add_floe(octagon(r), np.array([0.0, east0]), velocity=np.array([0.0, -SPEED]))
     if exact:
         cfg = SensingConfig(radar=RadarConfig(sigma_range=0.0, sigma_bearing=0.0),
-                            radar_dt=sim.sensing.cfg.radar_dt)
+                            radar_dt=sim.sensing.cfg.radar_dt, centroid_fixes=centroid)
         sim.sensing = IceSensing(cfg, HULL, t0=sim.t)
     # The west vertex reaches the starboard side at:
     return sim, (east0 - r - HULL.beam / 2) / SPEED
@@ -193,33 +194,66 @@ def test_noisy_radar_predicts_within_the_tracker_accuracy() -> None:
     assert ice.t + ice.impacts[0].t_impact == pytest.approx(t_contact, abs=6.0)
 
 
-def test_predictive_on_plans_the_tracked_pulse_and_shows_it() -> None:
-    sim, t_contact = _live_with_floe(40.0, 60.0, exact=True)  # ~1.4e6 kg: F_I ~ 0.8 MN
+def _tracked(sim: LiveSim, shape: str) -> None:
+    sim.scenario = dataclasses.replace(sim.scenario, strategies=tuple(
+        dataclasses.replace(st, predictive=dataclasses.replace(
+            st.predictive, mode="tracked", shape=shape)) for st in sim.scenario.strategies))
+
+
+def test_live_tracked_mode_plans_and_commands_as_the_batch_runs() -> None:
+    # A ~1.4e6 kg floe from starboard hits at ~60.8 s. The live station plans it with
+    # sim.tracked's planner: the pulse pair leads gamma_t before the predicted impact,
+    # pushes toward the floe, and hands the lead impulse back (net commanded impulse 0).
+    sim, t_contact = _live_with_floe(40.0, 60.0, exact=True, centroid=True)
     assert sim.handle(m.SetPredictive(enabled=True)).accepted
     sim.step(400)
     assert not sim.ice_scene().impacts[0].planned  # opt-in: the strategy's mode is oracle
-    # the live station fires the tracked pulse only for a strategy in tracked mode
-    sim.scenario = dataclasses.replace(sim.scenario, strategies=tuple(
-        dataclasses.replace(st, predictive=dataclasses.replace(st.predictive, mode="tracked"))
-        for st in sim.scenario.strategies))
-    sim.step(400)
-    # 40 s: the impact (60.8 s) is inside the pulse horizon (30 s)
+    assert not sim._plans
+    _tracked(sim, "pair")
+    sim.step(400)  # 40 s: the impact is inside the horizon (30 s)
     ice = sim.ice_scene()
     assert ice.impacts and ice.impacts[0].planned
-    p = sim.params
+    (plan,) = sim._plans.values()
     pr = sim.scenario.strategies[sim.strategy].predictive
-    assert p.pred_t1[0] == pytest.approx(ice.t + ice.impacts[0].t_impact, abs=1e-6)
-    assert p.pred_t1[0] == pytest.approx(t_contact, abs=1.0)
-    assert p.pred_t0[0] == pytest.approx(p.pred_t1[0] - pr.gamma_t)
-    assert not any(sim.snapshot().tau_p)  # not started yet
-    sim.step(int(round((p.pred_t0[0] + 0.5 - sim.t) / sim.dt)))
-    s = sim.snapshot()
-    # The pulse pushes toward the floe coming from starboard, gamma_f times F_I.
-    assert s.tau_p[1] > 0
-    assert math.hypot(s.tau_p[0], s.tau_p[1]) == pytest.approx(
-        pr.gamma_f * ice.impacts[0].force, rel=0.2)
+    assert plan.t_i == pytest.approx(t_contact, abs=1.0)
+    assert plan.t_p == pytest.approx(plan.t_i - pr.gamma_t)
+    taus, ts = [], []
+    while sim.t < t_contact + 3 * pr.gamma_t:
+        ts.append(sim.t)
+        sim.step(1)
+        taus.append(sim.snapshot().tau_p)
+    taus, ts = np.array(taus), np.array(ts)
+    active = np.flatnonzero(np.any(taus != 0.0, axis=1))
+    assert len(active) > 0
+    # the lead starts at t_p (to the step), pushes toward the starboard floe (+y)
+    assert ts[active[0]] == pytest.approx(plan.t_p, abs=sim.dt + 1e-9)
+    assert taus[active[0], 1] > 0
+    assert plan.phase == "done" and plan.lead_steps == plan.repay_steps > 0
+    # impulse-neutral: lead and repay cancel
+    net = taus.sum(axis=0) * sim.dt
+    assert np.abs(net).max() <= 1e-9 * np.abs(taus).sum(axis=0).max() * sim.dt
+    # the floe hit as predicted, and with about the predicted impulse (centroid track,
+    # observed outline and mass, sim.tracked's impact law)
+    _imp, first, first_imp = sim.ice_field.contact_record()
+    fid = plan.floe_id
+    assert first[fid] == pytest.approx(plan.t_i_first, abs=1.5)
+    assert float(np.linalg.norm(first_imp[fid])) == pytest.approx(plan.impulse, rel=0.3)
     assert sim.handle(m.SetPredictive(enabled=False)).accepted
-    assert not any(sim.snapshot().tau_p)
+    assert not any(sim.snapshot().tau_p) and not sim._plans
+
+
+def test_live_tracked_single_pulse_is_gamma_f_times_the_predicted_force() -> None:
+    sim, t_contact = _live_with_floe(40.0, 60.0, exact=True, centroid=True)
+    assert sim.handle(m.SetPredictive(enabled=True)).accepted
+    _tracked(sim, "pulse")
+    sim.step(800)
+    (plan,) = sim._plans.values()
+    pr = sim.scenario.strategies[sim.strategy].predictive
+    sim.step(int(round((plan.t_p + 0.5 - sim.t) / sim.dt)))
+    s = sim.snapshot()
+    assert plan.phase == "lead" and s.tau_p[1] > 0
+    assert math.hypot(s.tau_p[0], s.tau_p[1]) == pytest.approx(pr.gamma_f * plan.force,
+                                                               rel=1e-9)
 
 
 def test_ice_field_off_stops_sensing_and_on_restarts_it() -> None:
