@@ -7,7 +7,8 @@ Architecture (docs/station.md)::
         └──────────── send(command) ◄── GUI callbacks (viser thread pool)
 
 The source calls back from its own thread; the callback only stores the
-message and wakes the render thread, which does all viser work inside
+message and wakes the render thread (each new state is rendered; at most
+``render_hz``), which does all viser work inside
 ``server.atomic()`` so each browser applies one consistent frame. GUI
 callbacks only call ``source.send``, which returns at once with a reply.
 Nothing here imports the simulation except :func:`run_station`, the embedding
@@ -46,13 +47,16 @@ class StationApp:
     host, port : where to serve; 127.0.0.1 unless told otherwise (anchors.md).
     scenarios : scenario names offered by the Load button.
     hull : hull geometry for the 3-D meshes.
-    render_hz : frame rate of scene and readout updates pushed to the browsers.
+    render_hz : most scene and readout updates pushed to the browsers per second. A new
+        state wakes the render thread, so the cap only limits bursts; it sits above the
+        10 Hz state rate because a cap equal to it merged a state that came early with
+        the next one (9.9 rendered per 10 published).
     trend_hz : update rate of the trend plots.
     """
 
     def __init__(self, source: StateSource, host: str = "127.0.0.1", port: int = 8080,
                  scenarios: list[str] | None = None, hull: HullGeometry | None = None,
-                 render_hz: float = 10.0, trend_hz: float = 2.0) -> None:
+                 render_hz: float = 15.0, trend_hz: float = 2.0) -> None:
         self.source = source
         self.server = viser.ViserServer(host=host, port=port, label="dpstation", verbose=False)
         self.server.gui.configure_theme(control_width="large", show_share_button=False,
