@@ -519,6 +519,10 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         nsteps = 0
     # per-step outputs kept in registers, written back once after the time loop
     max_pos = s.max_pos[i]
+    ise0, ise1, ise2 = ise[0], ise[1], ise[2]
+    iso0, iso1, iso2 = iso[0], iso[1], iso[2]
+    hb0, hb1, hb2, ha1, ha2 = iso_c[0], iso_c[1], iso_c[2], iso_c[3], iso_c[4]
+    hz0, hz1, hz2, hz3, hz4, hz5 = iso_z[0], iso_z[1], iso_z[2], iso_z[3], iso_z[4], iso_z[5]
     on = s.wf_on[i]
     wf_reason = s.wf_reason[i]
     for kk in range(nsteps):
@@ -689,12 +693,26 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
                     yf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (6 + j), tau_c[j])
                     tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
         # 5. metrics (Section 7.1.7) on the state at t_k
-        ise[0] += en * en * dt
-        ise[1] += ee * ee * dt
-        ise[2] += psi_et * psi_et * dt
-        for j in range(3):
-            hp = biquad_step_at(iso_c, 0, iso_z, 2 * j, tau[j])
-            iso[j] += hp * hp * dt
+        ise0 += en * en * dt
+        ise1 += ee * ee * dt
+        ise2 += psi_et * psi_et * dt
+        # the high-pass of the ISO (biquad_step_at written out on loop scalars: its state
+        # in registers, not stored to memory every step)
+        x = tau[0]
+        hp = hb0 * x + hz0
+        hz0 = hb1 * x - ha1 * hp + hz1
+        hz1 = hb2 * x - ha2 * hp
+        iso0 += hp * hp * dt
+        x = tau[1]
+        hp = hb0 * x + hz2
+        hz2 = hb1 * x - ha1 * hp + hz3
+        hz3 = hb2 * x - ha2 * hp
+        iso1 += hp * hp * dt
+        x = tau[2]
+        hp = hb0 * x + hz4
+        hz4 = hb1 * x - ha1 * hp + hz5
+        hz5 = hb2 * x - ha2 * hp
+        iso2 += hp * hp * dt
         pos = np.sqrt(en * en + ee * ee)
         if pos > max_pos:
             max_pos = pos
@@ -826,6 +844,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     s.rng_ice[i] = rsi
     s.rng_sens[i] = rsn
     s.max_pos[i] = max_pos
+    ise[0], ise[1], ise[2] = ise0, ise1, ise2
+    iso[0], iso[1], iso[2] = iso0, iso1, iso2
+    iso_z[0], iso_z[1], iso_z[2], iso_z[3], iso_z[4], iso_z[5] = hz0, hz1, hz2, hz3, hz4, hz5
     if nsteps > 0:  # the last step's values, for display
         s.wf_on[i] = on
         s.wf_reason[i] = wf_reason
