@@ -43,26 +43,27 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _sim_clock(source: LocalSource) -> tuple[float, float]:
-    """(simulated time, wall time it corresponds to), read between ticks.
+def _sim_clock(source: LocalSource) -> tuple[float, float, float, float]:
+    """(simulated time, start of the latest tick, owed, dropped), read between ticks.
 
     Reading the simulation's clock mid-tick would count the tick in progress as lost
-    time (up to a few hundred ms at 20x); between ticks the simulation has covered the
-    wall clock up to the tick's start less what it still owes.
+    time (up to a few hundred ms at 20x); between ticks the simulation time belongs to
+    the latest tick's start. The speed is simulated time over wall time between tick
+    starts, so wall time still owed at the end counts against it.
     """
     with source._lock:
-        return source._sim.t, source.stats.tick_started - source.stats.owed_seconds
+        st = source.stats
+        return source._sim.t, st.tick_started, st.owed_seconds, st.dropped_seconds
 
 
 def measure(app, source: LocalSource, frames_rx: list[int], seconds: float, sleep) -> dict:
     """Rates and CPU over ``seconds`` of wall time (``sleep`` lets playwright pump events)."""
     f0, r0, st0 = app.frames, frames_rx[0], source.stats.published
-    (t_sim0, w_sim0), ov0 = _sim_clock(source), source.stats.overruns
-    d0 = source.stats.dropped_seconds
+    (t_sim0, w_sim0, owed0, d0), ov0 = _sim_clock(source), source.stats.overruns
     c0, w0 = time.process_time(), time.perf_counter()
     sleep(seconds)
     wall = time.perf_counter() - w0
-    t_sim1, w_sim1 = _sim_clock(source)
+    t_sim1, w_sim1, owed1, d1 = _sim_clock(source)
     return {
         "wall_s": wall,
         "states_published_hz": (source.stats.published - st0) / wall,
@@ -71,8 +72,8 @@ def measure(app, source: LocalSource, frames_rx: list[int], seconds: float, slee
         "server_cpu_pct_one_core": 100 * (time.process_time() - c0) / wall,
         "sim_speed": (t_sim1 - t_sim0) / (w_sim1 - w_sim0),
         "overruns": source.stats.overruns - ov0,
-        "dropped_wall_s": source.stats.dropped_seconds - d0,
-        "owed_wall_s_at_end": source.stats.owed_seconds,
+        "dropped_wall_s": d1 - d0,
+        "owed_wall_s_start_end": (owed0, owed1),
     }
 
 
@@ -100,7 +101,9 @@ def main() -> None:
             assert source.send(msg.SetSimulation(paused=False, speed=speed)).accepted
             sleep(1.0)
             m = measure(app, source, frames_rx, a.seconds, sleep)
-            print(f"speed {speed:g}x: " + ", ".join(f"{k} {v:.2f}" for k, v in m.items()))
+            print(f"speed {speed:g}x: " + ", ".join(
+                f"{k} {v[0]:.2f}/{v[1]:.2f}" if isinstance(v, tuple) else f"{k} {v:.2f}"
+                for k, v in m.items()))
 
     try:
         if a.no_browser:

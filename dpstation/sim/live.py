@@ -138,7 +138,7 @@ class LiveSim:
         self._pulse_source = ""  # "oracle" | "tracked" | "": what set the predictive pulse
         self._plans: dict[int, PulsePlan] = {}  # tracked mode: floe id -> its pulse plan
         self._field_cfg = None
-        self._tcfg: tuple = (None, None)  # (key, TrackedConfig) of _tracked_cfg
+        self._tcfg: tuple = ((None, None, None), None)  # (key, TrackedConfig) of _tracked_cfg
         # the AFF's disturbance estimate over the last second (a lead ends when it shows)
         self._w_ring = np.zeros((max(1, round(TrackedConfig.detect_window / scenario.dt)), 3))
         ref = scenario.reference
@@ -365,8 +365,10 @@ class LiveSim:
         if (not self.predictive or pr.mode != "tracked" or self.sensing is None
                 or (self._pulse_source == "oracle" and self.t < self.params.pred_t1[0])):
             return None
-        key = (id(self.scenario), self.strategy, id(self._field_cfg))
-        if self._tcfg[0] != key:  # built once per strategy and field, not every step
+        key = (self.scenario, self.strategy, self._field_cfg)
+        old = self._tcfg[0]
+        if not (old[0] is key[0] and old[1] == key[1] and old[2] is key[2]):  # built once
+            # per scenario, strategy and field (by identity: a replaced object is new)
             self._tcfg = key, TrackedConfig(
                 ice=self._field_cfg, predictive=True, shape=pr.shape, gamma_t=pr.gamma_t,
                 gamma_f=pr.gamma_f, horizon=pr.horizon,
@@ -393,9 +395,14 @@ class LiveSim:
                 p.pred_tau[0, 2] = 0.0
             p.pred_t0[0], p.pred_t1[0] = self._impact_t - pr.gamma_t, self._impact_t
             self._pulse_source = "oracle"
-            self._plans = {}
-        else:
-            # the tracked mode plans again at the next radar turn
+            for pl in self._plans.values():
+                # Tracked plans give way; kept as records, so their floes are not planned
+                # again. A pair's lead ends without its repay: the oracle pulse takes over.
+                if pl.phase != "done":
+                    pl.phase, pl.lead_end = "done", pl.lead_end or "oracle"
+        elif not self.predictive or self._pulse_source == "oracle":
+            # off, or the injected impact is past: the tracked mode (if any) plans again
+            # at the next radar turn; a repeated "on" leaves running tracked plans alone
             self._clear_pulse()
 
     def _set_ice_field(self, cmd: msg.SetIceField) -> None:

@@ -173,6 +173,8 @@ class PulsePlan:
     t_lead_end: float = math.nan
     lead_end: str = ""  # why the lead ended: t_I, impact, touching, lost, max_lead
     misses: int = 0  # consecutive radar turns without a prediction
+    shape: str = "pair"  # "pair" or "pulse", fixed at the first plan (a live strategy
+    # switch must not leave a pair's lead without its repay half)
     _dt: float = 0.05  # control step [s]
 
     @property
@@ -394,8 +396,8 @@ def hull_radius(hull: HullGeometry) -> float:
     return float(np.max(np.hypot(*outline(hull).T)))
 
 
-def _lead_tau(pr: Prediction, cfg: TrackedConfig) -> np.ndarray:
-    if cfg.shape == "pair":
+def _lead_tau(pr: Prediction, cfg: TrackedConfig, shape: str) -> np.ndarray:
+    if shape == "pair":
         return cfg.gamma_f * pair_amplitude(pr.impulse, pr.normal, pr.r_cg, np.array(cfg.lag),
                                             cfg.delay, cfg.gamma_t)
     # (5.2)/(5.9): F_p = gamma_f F_I against the push, at the predicted point
@@ -420,8 +422,9 @@ def update_plans(plans: dict[int, PulsePlan], pred: dict[int, Prediction], t: fl
                     or pr.t_impact - t < cfg.gamma_t):
                 continue
             pl = PulsePlan(floe_id=fid, t_p=pr.t_impact - cfg.gamma_t, t_i=pr.t_impact,
-                           tau=_lead_tau(pr, cfg), impulse=pr.impulse, force=pr.force,
-                           normal=pr.normal, t_planned=t, t_i_first=pr.t_impact, _dt=dt)
+                           tau=_lead_tau(pr, cfg, cfg.shape), impulse=pr.impulse,
+                           force=pr.force, normal=pr.normal, t_planned=t,
+                           t_i_first=pr.t_impact, shape=cfg.shape, _dt=dt)
             plans[fid] = pl
             continue
         if pl.phase not in ("planned", "lead"):
@@ -435,7 +438,7 @@ def update_plans(plans: dict[int, PulsePlan], pred: dict[int, Prediction], t: fl
             continue
         pl.t_i, pl.impulse, pl.force = max(pr.t_impact, t), pr.impulse, pr.force
         pl.normal = pr.normal
-        pl.tau = _lead_tau(pr, cfg)
+        pl.tau = _lead_tau(pr, cfg, pl.shape)
         if pl.phase == "planned":
             pl.t_p = max(pl.t_i - cfg.gamma_t, t)
     for fid, pl in list(plans.items()):
@@ -479,7 +482,7 @@ def pulse_command(plans: dict[int, PulsePlan], t: float, dt: float, cfg: Tracked
                 pl.lead_end = "max_lead"
         if pl.phase == "lead" and pl.lead_end:
             pl.t_lead_end = t
-            pl.phase = "repay" if cfg.shape == "pair" and pl.lead_steps else "done"
+            pl.phase = "repay" if pl.shape == "pair" and pl.lead_steps else "done"
         if pl.phase == "lead":
             out += pl.tau
             pl.lead_impulse = pl.lead_impulse + pl.tau * dt

@@ -32,13 +32,18 @@ from dpstation.link.messages import (
     Command,
     CommandEnvelope,
     IceScene,
+    LoadScenario,
     Reply,
+    Restart,
+    SetSimulation,
     VesselState,
 )
 
 #: A message a source publishes: the full vessel picture, the ice picture or the alarms.
 Published = VesselState | IceScene | AlarmList
 Subscriber = Callable[[Published], None]
+#: Commands after which wall time owed to the simulation is forgiven (see ``pace``).
+_NEW_CLOCK = (SetSimulation, LoadScenario, Restart)
 
 
 @runtime_checkable
@@ -228,6 +233,7 @@ class LocalSource(SourceBase):
         self._error: BaseException | None = None
         self.stats = SourceStats()
         self.catch_up_s = CATCH_UP_S
+        self._debt = 0.0  # wall time owed to the simulation [s] (see pace)
 
     # ------------------------------------------------------------ protocol
 
@@ -240,6 +246,10 @@ class LocalSource(SourceBase):
             with self._lock:
                 reply = self._sim.handle(env, station_id)
                 state = self._sim.snapshot()
+                if reply.accepted and isinstance(command, _NEW_CLOCK):
+                    # Owed wall time is simulated at the speed in force when it is paid:
+                    # not at a new speed, nor in a fresh scenario.
+                    self._debt = 0.0
         except Exception as exc:  # noqa: BLE001 - the station must get a reply, not a crash
             return Reply(seq=seq, station_id=station_id, accepted=False,
                          reason=f"control computer error: {exc}")
@@ -283,15 +293,12 @@ class LocalSource(SourceBase):
     def _run(self) -> None:
         t0 = last = time.perf_counter()
         deadline = t0
-        debt = 0.0
         try:
             while not self._stop.is_set():
                 now = time.perf_counter()
                 # Advance by the wall time that really passed (not the nominal tick), so a
                 # late tick does not lose simulated time.
-                advance, debt, dropped = pace(debt, now - last, self.tick, self.catch_up_s)
-                self.stats.dropped_seconds += dropped
-                self._tick(advance, now, debt)
+                self._tick(now - last, now)
                 last = now
                 deadline += self.tick
                 now = time.perf_counter()
@@ -305,15 +312,21 @@ class LocalSource(SourceBase):
         except BaseException as exc:  # noqa: BLE001 - recorded; connected() turns False
             self._error = exc
 
-    def _tick(self, dt_wall: float | None = None, started: float = 0.0,
-              owed: float = 0.0) -> None:
+    def _tick(self, gap: float | None = None, started: float | None = None) -> None:
+        """One tick: simulate ``gap`` wall seconds (paced), or one nominal tick if None."""
         st = self.stats
         st.ticks += 1
         state = ice = alarms = None
         with self._lock:
-            st.tick_started, st.owed_seconds = started, owed  # with the step they describe
+            if gap is None:
+                dt_wall = self.tick
+            else:
+                dt_wall, self._debt, dropped = pace(self._debt, gap, self.tick,
+                                                    self.catch_up_s)
+                st.dropped_seconds += dropped
+                st.owed_seconds, st.tick_started = self._debt, started
             t = time.perf_counter()
-            self._sim.step_wall(self.tick if dt_wall is None else dt_wall)
+            self._sim.step_wall(dt_wall)
             st.step_seconds += time.perf_counter() - t
             if st.ticks % self.publish_every == 0:
                 state = self._sim.snapshot()

@@ -293,3 +293,66 @@ def test_field_snapshot_areas_are_the_outline_areas() -> None:
             a = 0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
             assert snap.areas[i] == pytest.approx(a)
         field.add_floe(octagon(4.0), np.array([0.0, 200.0]))
+
+
+def _in_lead(shape: str) -> tuple[LiveSim, float]:
+    sim, t_contact = _live_with_floe(40.0, 60.0, exact=True, centroid=True)
+    assert sim.handle(m.SetPredictive(enabled=True)).accepted
+    _tracked(sim, shape)
+    sim.step(800)
+    (plan,) = sim._plans.values()
+    sim.step(int(round((plan.t_p + 2.0 - sim.t) / sim.dt)))
+    assert plan.phase == "lead" and any(sim.snapshot().tau_p)
+    return sim, t_contact
+
+
+def _net_pulse_until(sim: LiveSim, t_end: float) -> np.ndarray:
+    net = np.zeros(3)
+    while sim.t < t_end:
+        sim.step(1)
+        net += np.asarray(sim.snapshot().tau_p) * sim.dt
+    return net
+
+
+def test_a_repeated_predictive_on_leaves_a_running_lead_alone() -> None:
+    sim, t_contact = _in_lead("pair")
+    (plan,) = sim._plans.values()
+    assert sim.handle(m.SetPredictive(enabled=True)).accepted
+    assert sim._plans == {plan.floe_id: plan} and plan.phase == "lead"
+    _net_pulse_until(sim, t_contact + 40.0)
+    assert plan.phase == "done" and plan.repay_steps == plan.lead_steps
+    assert len(sim._plans) == 1  # the floe was not planned a second time
+
+
+def test_a_strategy_switch_mid_lead_keeps_the_pairs_repay() -> None:
+    # Two tracked strategies, the running one a pair, the other single pulses: the
+    # running pair still hands its lead impulse back after the switch.
+    sim, t_contact = _in_lead("pair")
+    (plan,) = sim._plans.values()
+    lead_so_far = plan.lead_impulse.copy()
+    names = sim.strategies
+    sim.scenario = dataclasses.replace(sim.scenario, strategies=tuple(
+        dataclasses.replace(st, predictive=dataclasses.replace(
+            st.predictive, shape="pulse" if i else "pair"))
+        for i, st in enumerate(sim.scenario.strategies)))
+    assert len(names) > 1 and sim.handle(m.SetStrategy(name=names[1])).accepted
+    net = _net_pulse_until(sim, t_contact + 40.0)
+    assert plan.phase == "done" and plan.repay_steps == plan.lead_steps
+    total = lead_so_far + net  # lead before the switch plus everything after
+    assert np.abs(total).max() <= 1e-9 * np.abs(plan.lead_impulse).max()
+
+
+def test_an_injected_impact_takes_over_without_replanning_the_floe() -> None:
+    sim, t_contact = _in_lead("pair")
+    (plan,) = sim._plans.values()
+    inj = m.InjectImpact(force=2.0e5, x=40.0, y=9.0, angle_deg=80.0, duration=5.0)
+    assert sim.handle(inj).accepted
+    p = sim.params
+    assert sim._pulse_source == "oracle" and p.pred_t1[0] == pytest.approx(sim.t + 10.0)
+    assert plan.phase == "done" and plan.lead_end == "oracle"
+    oracle_tau = p.pred_tau[0].copy()
+    sim.step(int(round((p.pred_t0[0] + 1.0 - sim.t) / sim.dt)))
+    assert sim.snapshot().tau_p == pytest.approx(oracle_tau.tolist())  # the oracle pulse
+    _net_pulse_until(sim, t_contact + 40.0)
+    assert sim._pulse_source == "tracked"  # handed back after the injected impact
+    assert list(sim._plans) == [plan.floe_id]  # ... without a second plan for the floe

@@ -173,3 +173,23 @@ def test_pace_accounts_for_every_wall_second(gaps: list[float], catch_up_s: floa
     assert sum(advances) + debt + dropped == pytest.approx(sum(gaps), abs=1e-9)
     assert all(0.0 <= a <= 0.25 + 1e-12 for a in advances)
     assert 0.0 <= debt <= catch_up_s + 1e-12
+
+
+def test_worker_ticks_make_up_a_late_tick_and_a_speed_change_forgives_the_debt(
+        source: LocalSource) -> None:
+    # _tick with measured gaps, as the worker thread calls it (no wall clock involved)
+    gaps = [0.05] * 4 + [0.45] + [0.05] * 10
+    now = 0.0
+    for g in gaps:
+        now += g
+        source._tick(g, now)
+    st = source.stats
+    assert st.dropped_seconds == 0.0 and st.owed_seconds == pytest.approx(0.0, abs=1e-12)
+    assert source._sim.t == pytest.approx(sum(gaps), abs=source._sim.dt)
+    source._tick(3.0, now + 3.0)  # a stall: 0.25 s now, 2 s owed, the rest dropped
+    assert st.owed_seconds == pytest.approx(2.0) and st.dropped_seconds == pytest.approx(0.75)
+    t = source._sim.t
+    assert source.send(msg.SetSimulation(paused=False, speed=20.0)).accepted
+    source._tick(0.05, now + 3.05)  # the owed 2 s are not paid at the new speed
+    assert st.owed_seconds == 0.0
+    assert source._sim.t - t == pytest.approx(20.0 * 0.05, abs=source._sim.dt)
