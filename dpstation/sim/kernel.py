@@ -316,7 +316,13 @@ def wrap(a):
 
 @nb.njit(cache=True, inline="always", fastmath=False)
 def wrap_small(a):
-    """Wrap to [-pi, pi) for angles a few turns out at most (cheaper than ``wrap``)."""
+    """Wrap to [-pi, pi) for angles a few turns out at most (cheaper than ``wrap``).
+
+    Far out (a diverged heading, inf) it falls back to ``wrap``: the loop below would
+    never end on inf.
+    """
+    if not abs(a) < 100.0:
+        return (a + np.pi) % (2.0 * np.pi) - np.pi
     while a >= np.pi:
         a -= 2.0 * np.pi
     while a < -np.pi:

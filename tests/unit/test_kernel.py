@@ -157,3 +157,14 @@ def test_inline_sincos_matches_libm():
     got = np.array([sincos(v) for v in x])
     assert np.abs(got[:, 0] - np.sin(x)).max() <= 3e-16
     assert np.abs(got[:, 1] - np.cos(x)).max() <= 3e-16
+
+
+def test_wrap_small_wraps_like_wrap_and_ends_on_a_diverged_heading():
+    from dpstation.sim.kernel import wrap, wrap_small
+
+    for a in np.linspace(-60.0, 60.0, 2401):  # a few turns out: the cheap loop
+        assert wrap_small(a) == pytest.approx(wrap(a), abs=1e-12)
+    for a in (1e3, -7.5e5):  # far out: the fallback
+        assert wrap_small(a) == pytest.approx(wrap(a))
+    # inf and NaN come back as NaN (the divergence guard's business), not a hang
+    assert np.isnan(wrap_small(np.inf)) and np.isnan(wrap_small(np.nan))
