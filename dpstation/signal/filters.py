@@ -317,6 +317,18 @@ def biquad_step_at(c: np.ndarray, ci: int, z: np.ndarray, zi: int, x: float) -> 
     return y
 
 
+@nb.njit(cache=True, inline="always", fastmath=False)
+def biquad_step_s(b0: float, b1: float, b2: float, a1: float, a2: float, z0: float,
+                  z1: float, x: float) -> tuple[float, float, float]:
+    """:func:`biquad_step` on scalars: returns ``(y, z0, z1)``, the output and new state.
+
+    For a compiled time loop that keeps a filter's state in registers instead of an
+    array (the arithmetic is that of :func:`biquad_step_at`, bit for bit).
+    """
+    y = b0 * x + z0
+    return y, b1 * x - a1 * y + z1, b2 * x - a2 * y
+
+
 @nb.njit(cache=True, fastmath=False)
 def sos_step(cs: np.ndarray, zs: np.ndarray, x: float) -> float:
     """One step through a cascade of biquads ``cs`` (k, 5) with states ``zs`` (k, 2)."""

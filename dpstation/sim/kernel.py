@@ -40,7 +40,7 @@ from dpstation.model.thrusters import (
     tau_from_feedback_nb,
     thruster_step_lag_nb,
 )
-from dpstation.signal.filters import biquad_step_at, notch_tv_step_g
+from dpstation.signal.filters import biquad_step_at, biquad_step_s, notch_tv_step_g
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
 
@@ -322,7 +322,7 @@ def wrap_small(a):
     never end on inf.
     """
     if not abs(a) < 100.0:
-        return (a + np.pi) % (2.0 * np.pi) - np.pi
+        return wrap(a)
     while a >= np.pi:
         a -= 2.0 * np.pi
     while a < -np.pi:
@@ -702,22 +702,13 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         ise0 += en * en * dt
         ise1 += ee * ee * dt
         ise2 += psi_et * psi_et * dt
-        # the high-pass of the ISO (biquad_step_at written out on loop scalars: its state
-        # in registers, not stored to memory every step)
-        x = tau[0]
-        hp = hb0 * x + hz0
-        hz0 = hb1 * x - ha1 * hp + hz1
-        hz1 = hb2 * x - ha2 * hp
+        # the high-pass of the ISO on loop scalars: its state in registers, not stored to
+        # memory every step
+        hp, hz0, hz1 = biquad_step_s(hb0, hb1, hb2, ha1, ha2, hz0, hz1, tau[0])
         iso0 += hp * hp * dt
-        x = tau[1]
-        hp = hb0 * x + hz2
-        hz2 = hb1 * x - ha1 * hp + hz3
-        hz3 = hb2 * x - ha2 * hp
+        hp, hz2, hz3 = biquad_step_s(hb0, hb1, hb2, ha1, ha2, hz2, hz3, tau[1])
         iso1 += hp * hp * dt
-        x = tau[2]
-        hp = hb0 * x + hz4
-        hz4 = hb1 * x - ha1 * hp + hz5
-        hz5 = hb2 * x - ha2 * hp
+        hp, hz4, hz5 = biquad_step_s(hb0, hb1, hb2, ha1, ha2, hz4, hz5, tau[2])
         iso2 += hp * hp * dt
         pos = np.sqrt(en * en + ee * ee)
         if pos > max_pos:

@@ -144,6 +144,12 @@ def _boundary_distance(vertices: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.sqrt(np.min(np.sum((q - p[:, None, :]) ** 2, axis=-1), axis=1))
 
 
+def nearest_centroids(points: np.ndarray, snap: FloeSnapshot) -> np.ndarray:
+    """(n,) index of the floe whose centroid is nearest to each of ``points`` (n, 2)."""
+    d = snap.positions[None, :, :] - np.asarray(points, dtype=float).reshape(-1, 2)[:, None, :]
+    return np.argmin(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1)
+
+
 def match_floes(points: np.ndarray, snap: FloeSnapshot, margin: float = 5.0) -> np.ndarray:
     """Index of the floe whose outline is nearest to each point (the tracked closest point).
 
@@ -216,11 +222,8 @@ def predict_track_impacts(rep: TrackReport, snap: FloeSnapshot, eta: np.ndarray,
     rep = TrackReport(*(getattr(rep, f)[cand] for f in (
         "ids", "position", "velocity", "age", "quality", "cov_trace", "confirmed")))
     n = len(cand)
-    if centroid_tracks:
-        d = rep.position[:, None, :] - snap.positions[None, :, :]
-        j = np.argmin(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1)
-    else:
-        j = match_floes(rep.position, snap)
+    j = nearest_centroids(rep.position, snap) if centroid_tracks else match_floes(
+        rep.position, snap)
     verts = snap.vertices[j]  # (n, kmax, 2), padding repeats the last vertex
     kmax = verts.shape[1]
     vel = np.repeat(rep.velocity, kmax, axis=0)

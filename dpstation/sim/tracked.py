@@ -69,6 +69,7 @@ from dpstation.sensors.radar import Detections, RadarConfig, RadarState, radar_s
 from dpstation.sim import kernel
 from dpstation.sim.loop import BatchResult, Row, build_params, initial_state, thruster_model
 from dpstation.sim.scenario import DEG, Scenario, StrategySpec
+from dpstation.sim.sensing import nearest_centroids
 
 
 @dataclass(frozen=True)
@@ -351,8 +352,7 @@ def predict_floe_impacts(tracks: TrackerState, snap: FloeSnapshot, eta: np.ndarr
     v_vessel = rot @ nu[:2]  # NED velocity of CO (no yaw rate)
     out: dict[int, Prediction] = {}
     best_cov: dict[int, float] = {}
-    d = snap.positions[None, :, :] - rep.position[:, None, :]
-    match = np.argmin(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1)
+    match = nearest_centroids(rep.position, snap)
     speed = np.hypot(*(rep.velocity - v_vessel).T)
     reach = np.hypot(*(rep.position - eta[:2]).T) - hull_radius(hull)
     for i in range(len(rep.ids)):
