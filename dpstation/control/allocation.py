@@ -536,7 +536,9 @@ def _mode_feasible(p, mask, i, fwd_bit):
     return p.f_max[i] > 0.0
 
 
-@nb.njit(cache=True, fastmath=False)
+# _nrt=True: it allocates, and numba would otherwise compile it with the flags of its
+# caller, the time loop, which runs without NRT (sim.kernel._run_row)
+@nb.njit(cache=True, fastmath=False, _nrt=True)
 def allocate_nb(tau_c, f_prev, angle_prev, mask, dt, p, out):
     """Allocate ``tau_c`` to extended thrust ``out`` (numba; one vessel).
 

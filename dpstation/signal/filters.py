@@ -420,24 +420,43 @@ def notch_tv_step(w_n: float, zeta: float, q: float, dt: float, s: np.ndarray, x
 
 
 @nb.njit(cache=True, inline="always", fastmath=False)
-def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, k: int, x: float) -> float:
-    """:func:`notch_tv_step` on the memories ``s[k], s[k + 1]`` with ``g = tan(w_n dt / 2)``
-    given.
+def notch_tv_gains(g: float, q: float) -> tuple[float, float]:
+    """Gains ``(k1, k0)`` of :func:`notch_tv_step_k` for ``g = tan(w_n dt / 2)``.
 
-    Several notches tuned to the same frequency (one per signal of a DOF) share one
-    ``tan``, and many notches share one flat state array (an offset, not a slice, so a
-    compiled loop makes no array view per call); the arithmetic is that of
-    :func:`notch_tv_step`, bit for bit.
+    ``k1 = 1/Q + g`` and ``k0 = 1 / (1 + g k1)``, the implicit solve of the TPT
+    structure; they change only when ``w_n`` does, so a loop computes them then and
+    the step itself has no division.
     """
-    r2 = 1.0 / q  # 2 R
-    hp = (x - (r2 + g) * s[k] - s[k + 1]) / (1.0 + g * (r2 + g))
+    k1 = 1.0 / q + g
+    return k1, 1.0 / (1.0 + g * k1)
+
+
+@nb.njit(cache=True, inline="always", fastmath=False)
+def notch_tv_step_k(g: float, k1: float, k0: float, c: float, s: np.ndarray, k: int,
+                    x: float) -> float:
+    """:func:`notch_tv_step` on the memories ``s[k], s[k + 1]`` with its gains given.
+
+    ``g = tan(w_n dt / 2)``, ``(k1, k0) = notch_tv_gains(g, q)``, ``c = 1/Q - 2 zeta``.
+    Several notches tuned to the same frequency (one per signal of a DOF) share the
+    gains, and many notches share one flat state array (an offset, not a slice, so a
+    compiled loop makes no array view per call).
+    """
+    hp = (x - k1 * s[k] - s[k + 1]) * k0  # hp = x - (1/Q) bp - lp, solved for this step
     v1 = g * hp
     bp = v1 + s[k]
     s[k] = bp + v1
     v2 = g * bp
     lp = v2 + s[k + 1]
     s[k + 1] = lp + v2
-    return x - (r2 - 2.0 * zeta) * bp
+    return x - c * bp  # h_n3 = 1 - (1/Q - 2 zeta) * band-pass
+
+
+@nb.njit(cache=True, inline="always", fastmath=False)
+def notch_tv_step_g(g: float, zeta: float, q: float, s: np.ndarray, k: int, x: float) -> float:
+    """:func:`notch_tv_step` on the memories ``s[k], s[k + 1]`` with ``g = tan(w_n dt / 2)``
+    given (the arithmetic of :func:`notch_tv_step_k`, bit for bit)."""
+    k1, k0 = notch_tv_gains(g, q)
+    return notch_tv_step_k(g, k1, k0, 1.0 / q - 2.0 * zeta, s, k, x)
 
 
 @nb.njit(cache=True, fastmath=False)

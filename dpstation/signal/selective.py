@@ -124,7 +124,7 @@ def selective_init(cfg: np.ndarray) -> np.ndarray:
     return state
 
 
-@nb.njit(cache=True, fastmath=False)
+@nb.njit(cache=True, inline="always", fastmath=False)  # one load; a call in the loop
 def selective_reason(state: np.ndarray) -> int:
     """Reason code of the last :func:`selective_step`: 0 on, 1 before t_init, 2 settling,
     3 disabled."""

@@ -399,17 +399,22 @@ def _step_position(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: f
 
     # Running mean square for the hysteresis band: a plain running mean until
     # its memory reaches 1 / w_rms, so the band is sensible from the start.
-    a_ms = max(state[S_A_MS], 1.0 / (state[S_N_STEPS] - 1.0))
+    a_ms = state[S_A_MS]
+    m = state[S_N_STEPS] - 1.0
+    if m * a_ms < 2.0:  # beyond, 1 / m < a_ms surely: no division per step
+        a_ms = max(a_ms, 1.0 / m)
     state[S_MS] += a_ms * (v * v - state[S_MS])
-    band = cfg[C_HYST] * math.sqrt(state[S_MS])
 
     # Steps 3-5: sign changes (with hysteresis band) and the half-period.
     sgn = state[S_SIGN]
     new_sign = 0.0
-    if v > band and sgn <= 0.0:
-        new_sign = 1.0
-    elif v < -band and sgn >= 0.0:
-        new_sign = -1.0
+    # the band (>= 0) matters only when v opposes the held sign: the sqrt only then
+    if (v > 0.0 and sgn <= 0.0) or (v < 0.0 and sgn >= 0.0):
+        band = cfg[C_HYST] * math.sqrt(state[S_MS])
+        if v > band and sgn <= 0.0:
+            new_sign = 1.0
+        elif v < -band and sgn >= 0.0:
+            new_sign = -1.0
     if new_sign != 0.0:
         had_sign = sgn != 0.0
         state[S_SIGN] = new_sign

@@ -40,7 +40,12 @@ from dpstation.model.thrusters import (
     tau_from_feedback_nb,
     thruster_step_lag_nb,
 )
-from dpstation.signal.filters import biquad_step_at, biquad_step_s, notch_tv_step_g
+from dpstation.signal.filters import (
+    biquad_step_at,
+    biquad_step_s,
+    notch_tv_gains,
+    notch_tv_step_k,
+)
 from dpstation.signal.selective import S_JERK, selective_reason, selective_step
 from dpstation.signal.tracker import tracker_step
 
@@ -194,7 +199,7 @@ class State(NamedTuple):
 #: callee with its caller's flags and serves that version to direct calls as well (the
 #: results then depended on which was compiled first; tests/unit/test_numba_cache.py).
 #: The small scalar callees of the step (sincos, wrap_small, _clip, reference_dof,
-#: pid_force_cs, biquad_step_at, notch_tv_step_g) are inlined for that reason: inside the
+#: pid_force_cs, biquad_step_at, the notch steps) are inlined for that reason: inside the
 #: loop they get its flags (+17 % batch speed, measured), called directly they stay strict.
 LOOP_FASTMATH = {"contract", "arcp", "nsz"}
 
@@ -406,6 +411,11 @@ def reference_step(order, t_c, w_n, zeta, v_max, a_max, eta_r, eta_d, v_d, a_d, 
     eta_d[2] = wrap_small(eta_d[2])
 
 
+#: rows of ``_run_row``'s scratch: 3-vectors, and one vector per thruster
+N_W3, W3_TAN = 21, 20  # W3_TAN starts as NaN: the notch frequency whose tan is cached
+N_WT = 5
+
+
 @nb.njit(cache=True, nogil=True, fastmath=False)
 def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
     """Advance every row of ``s`` by ``nsteps`` steps of ``dt`` starting at step ``k0``.
@@ -416,43 +426,46 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
     with ``act_alloc = 1``).
     """
     n = s.eta.shape[0]
+    # the rows' scratch vectors, allocated here because _run_row runs without NRT
+    w3 = np.zeros((N_W3, 3))
+    wt = np.zeros((N_WT, s.thr_force.shape[1]))
+    xn = np.zeros(6)
+    f_new = np.zeros(s.f_ext.shape[1])
     # nogil: the station's and the link's threads keep running while a tick computes
     for i in range(n):
-        _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp)
+        w3[:] = 0.0
+        w3[W3_TAN] = np.nan
+        wt[:] = 0.0
+        xn[:] = 0.0
+        f_new[:] = 0.0
+        _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp, w3, wt, xn, f_new)
 
 
-@nb.njit(cache=True, nogil=True, fastmath=LOOP_FASTMATH)
-def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
-    """All steps of row ``i``; the row's views are taken once, outside the time loop."""
+# _nrt=False: no reference counting in the time loop. With it, every inlined call that
+# takes an array (the trackers, the switch, the notches, the thruster helpers) increfs
+# and decrefs each array argument with atomic instructions on every step: a quarter of
+# the step with the wave filter on (measured with perf). Nothing here allocates; the
+# views it takes live no longer than the arrays they view, which the caller holds.
+@nb.njit(cache=True, nogil=True, fastmath=LOOP_FASTMATH, _nrt=False)
+def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp,  # noqa: C901
+             w3, wt, xn, f_new):
+    """All steps of row ``i``; the row's views are taken once, outside the time loop.
+
+    ``w3`` (N_W3, 3), ``wt`` (N_WT, n_thr), ``xn`` (6,), ``f_new`` (n_ext,) are zeroed
+    scratch from :func:`run_steps` (row ``W3_TAN`` of ``w3`` NaN).
+    """
     nbuf = s.buf.shape[1]
     nlog = log.shape[1]
-    e = np.zeros(3)
-    nu_t = np.zeros(3)
-    tau_pid = np.zeros(3)
-    nudot = np.zeros(3)
-    xn = np.zeros(6)
-    tau_c = np.zeros(3)
-    tau_ff = np.zeros(3)
-    a_f = np.zeros(3)
-    tau_p = np.zeros(3)
-    tau_env = np.zeros(3)
-    a_in = np.zeros(3)
-    v_in = np.zeros(3)
-    tau_in = np.zeros(3)
-    gw = np.zeros(3)
     nthr = s.thr_force.shape[1]
-    f_new = np.zeros(s.f_ext.shape[1])
-    force_new = np.zeros(nthr)
-    angle_new = np.zeros(nthr)
-    sign_new = np.zeros(nthr)
-    dwell_new = np.zeros(nthr)
-    tau_thr = np.zeros(3)
-    thr_lag = np.zeros(nthr)  # exp(-dt / T) of each thruster's thrust lag
+    e, nu_t, tau_pid, nudot, tau_c, tau_ff = w3[0], w3[1], w3[2], w3[3], w3[4], w3[5]
+    a_f, tau_p, tau_env, a_in, v_in, tau_in = w3[6], w3[7], w3[8], w3[9], w3[10], w3[11]
+    gw, tau_thr, eta_m, nu_m, acc_m, x_trk = w3[12], w3[13], w3[14], w3[15], w3[16], w3[17]
+    nk1, nk0 = w3[18], w3[19]  # the notches' gains per DOF (notch_tv_gains)
+    w_tan = w3[W3_TAN]  # notch frequency whose gains are in gw, nk1, nk0
+    force_new, angle_new, sign_new, dwell_new = wt[0], wt[1], wt[2], wt[3]
+    thr_lag = wt[4]  # exp(-dt / T) of each thruster's thrust lag
     for q in range(nthr):
         thr_lag[q] = np.exp(-dt / tp.time_constant[q]) if tp.time_constant[q] > 0.0 else 0.0
-    eta_m = np.zeros(3)  # what the controller sees: measured eta, nu and IMU nu_dot
-    nu_m = np.zeros(3)
-    acc_m = np.zeros(3)
     sens_on, sens_std = p.sens_on[i] != 0.0, p.sens_std[i]
     act_alloc, thr_fail_t = p.act_alloc[i], p.thr_fail_t[i]
     phi_v, gam_v = p.phi_v[i], p.gam_v[i]
@@ -488,6 +501,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     wf_zeta, wf_q, wf_t_init, wf_track_input = (p.wf_zeta[i], p.wf_q[i], p.wf_t_init[i],
                                                 p.wf_track_input[i])
     trk_cfg, sel_cfg, div_limit = p.trk_cfg[i], p.sel_cfg[i], p.div_limit[i]
+    wf_c = 1.0 / wf_q - 2.0 * wf_zeta if wf_enabled != 0 else 0.0  # h_n3 (6.6): 1 - wf_c bp
+    wf_w_hat = wf_enabled != 0 and (wf_track_input[0] != 0.0 or wf_track_input[1] != 0.0
+                                    or wf_track_input[2] != 0.0)  # a tracker needs w_hat
     has_sine = sine_w != 0.0
     # identity filters and zero gains cost nothing (and change nothing) when skipped
     aff_filtered = not (aff_c[0] == 1.0 and aff_c[1] == 0.0 and aff_c[2] == 0.0
@@ -509,8 +525,6 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
     aff_z, wf_s = s.aff_z[i].reshape(6), s.wf_s[i].reshape(30)
     ise, iso, w_hat, omega_hat = s.ise[i], s.iso[i], s.w_hat[i], s.omega_hat[i]
     trk0, trk1, trk2, sel = s.trk[i, 0], s.trk[i, 1], s.trk[i, 2], s.sel[i]
-    x_trk = np.zeros(3)  # tracker inputs
-    w_tan = np.full(3, np.nan)  # notch frequency whose tan(w dt / 2) is in gw
     rs = s.rng[i]
     rsi = s.rng_ice[i]
     rsn = s.rng_sens[i]
@@ -616,7 +630,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         nu_t[2] = nu_m[2] - v_d[2]
         # disturbance estimate w_hat = M a + D nu - tau (4.2), the tracker's preferred input;
         # otherwise only shown, so the last step's will do
-        if wf_enabled != 0 or kk == nsteps - 1:
+        if wf_w_hat or kk == nsteps - 1:
             for j in range(3):
                 w_hat[j] = (mm[j, 0] * acc_m[0] + mm[j, 1] * acc_m[1] + mm[j, 2] * acc_m[2]
                             + d[j, 0] * nu_m[0] + d[j, 1] * nu_m[1] + d[j, 2] * nu_m[2]
@@ -625,11 +639,10 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
         on = 0.0
         if wf_enabled != 0:
             for j in range(3):
-                sel_in = wf_track_input[j]
-                xin = (1.0 - sel_in) * eta_m[j] + sel_in * w_hat[j]
-                if j == 2 and sel_in == 0.0:
-                    xin = psi_e  # heading deviation: no wrap jump
-                x_trk[j] = xin
+                if wf_track_input[j] != 0.0:
+                    x_trk[j] = w_hat[j]
+                else:  # the position; in yaw the heading deviation (no wrap jump)
+                    x_trk[j] = psi_e if j == 2 else eta_m[j]
             omega_hat[0] = tracker_step(trk0, trk_cfg, x_trk[0], t, dt)
             omega_hat[1] = tracker_step(trk1, trk_cfg, x_trk[1], t, dt)
             omega_hat[2] = tracker_step(trk2, trk_cfg, x_trk[2], t, dt)
@@ -644,12 +657,15 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             for j in range(3):
                 w = wf_adaptive * omega_hat[j] + (1.0 - wf_adaptive) * wf_w_fixed[j]
                 if w != w_tan[j]:  # the estimate moves at zero crossings, not every step
-                    gw[j] = math.tan(0.5 * w * dt)  # pre-warped gain of the DOF's notches
+                    gj = math.tan(0.5 * w * dt)  # pre-warped gain of the DOF's notches
+                    gw[j] = gj
+                    nk1[j], nk0[j] = notch_tv_gains(gj, wf_q)
                     w_tan[j] = w
             if wf_pre != 0:
                 for j in range(3):
-                    ef = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * j, e[j])
-                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (3 + j), nu_t[j])
+                    gj, g1, g0 = gw[j], nk1[j], nk0[j]
+                    ef = notch_tv_step_k(gj, g1, g0, wf_c, wf_s, 2 * j, e[j])
+                    vf = notch_tv_step_k(gj, g1, g0, wf_c, wf_s, 2 * (3 + j), nu_t[j])
                     e[j] = g * ef + (1.0 - g) * e[j]
                     nu_t[j] = g * vf + (1.0 - g) * nu_t[j]
         else:
@@ -671,8 +687,9 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             g = on * wf_pre
             if wf_pre != 0:
                 for j in range(3):
-                    af = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (9 + j), a_in[j])
-                    vf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (12 + j), v_in[j])
+                    gj, g1, g0 = gw[j], nk1[j], nk0[j]
+                    af = notch_tv_step_k(gj, g1, g0, wf_c, wf_s, 2 * (9 + j), a_in[j])
+                    vf = notch_tv_step_k(gj, g1, g0, wf_c, wf_s, 2 * (12 + j), v_in[j])
                     a_in[j] = g * af + (1.0 - g) * a_in[j]
                     v_in[j] = g * vf + (1.0 - g) * v_in[j]
         a0, a1, a2 = a_in[0], a_in[1], a_in[2]
@@ -696,7 +713,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             g = on * wf_post
             if wf_post != 0:
                 for j in range(3):
-                    yf = notch_tv_step_g(gw[j], wf_zeta, wf_q, wf_s, 2 * (6 + j), tau_c[j])
+                    yf = notch_tv_step_k(gw[j], nk1[j], nk0[j], wf_c, wf_s, 2 * (6 + j),
+                                         tau_c[j])
                     tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
         # 5. metrics (Section 7.1.7) on the state at t_k
         ise0 += en * en * dt
@@ -767,7 +785,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             else:
                 allocate_pinv_nb(tau_c, thr_mask, ap.pinv, ap.kind, ap.var0, ap.f_min,
                                  ap.f_max, f_new)
-            f_ext[:] = f_new
+            for q in range(f_ext.shape[0]):  # element by element: a slice copy needs NRT
+                f_ext[q] = f_new[q]
             extended_to_demand_nb(f_ext, thr_angle, thr_mask, dt, ap, thr_dforce, thr_dangle)
             if pred_pre > 0.0 and pred_t0 - pred_pre <= t < pred_t1:
                 # Section 5.1 pre-positioning: from pred_pre before t_p until the impact,
@@ -791,10 +810,11 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp):  # noqa: C901
             thruster_step_lag_nb(thr_force, thr_angle, thr_sign, thr_dwell, thr_dforce,
                                  thr_dangle, thr_mask, tp, dt, thr_lag, force_new, angle_new,
                                  sign_new, dwell_new)
-            thr_force[:] = force_new
-            thr_angle[:] = angle_new
-            thr_sign[:] = sign_new
-            thr_dwell[:] = dwell_new
+            for q in range(nthr):
+                thr_force[q] = force_new[q]
+                thr_angle[q] = angle_new[q]
+                thr_sign[q] = sign_new[q]
+                thr_dwell[q] = dwell_new[q]
             tau_from_feedback_nb(thr_force, thr_angle, tp, tau_thr)
             for a in range(3):
                 acc = 0.0
