@@ -17,23 +17,26 @@ from dpstation.sim.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def rate(mode: str, n: int = 256, repeat: int = 3) -> float:
+def rows_for(mode: str, n: int) -> tuple[list[Row], float]:
     scn = load_scenario(ROOT / "scenarios" / "case3_varying_ice.toml",
                         [f'wave_filter.mode="{mode}"'])
     aff = next(s for s in scn.strategies if s.name == "AFF")
-    rows = [Row(scn, aff, seed) for seed in range(n)]
-    simulate(rows[:1])
-    best = float("inf")
+    return [Row(scn, aff, seed) for seed in range(n)], n * scn.duration
+
+
+def main(n: int = 256, repeat: int = 5) -> None:
+    """Off and selective timed alternately, best of ``repeat`` each: the machine's slow
+    spells then hit both (timed one after the other, a spell moved the ratio by 2x)."""
+    runs = {mode: rows_for(mode, n) for mode in ("off", "selective")}
+    best = dict.fromkeys(runs, float("inf"))
+    for rows, _ in runs.values():
+        simulate(rows[:1])  # compile or load the kernel
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        simulate(rows)
-        best = min(best, time.perf_counter() - t0)
-    return n * scn.duration / best
-
-
-def main() -> None:
-    off = rate("off")
-    sel = rate("selective")
+        for mode, (rows, _) in runs.items():
+            t0 = time.perf_counter()
+            simulate(rows)
+            best[mode] = min(best[mode], time.perf_counter() - t0)
+    off, sel = (runs[m][1] / best[m] for m in ("off", "selective"))
     print(f"filter off      : {off:12,.0f} simulated s per wall s")
     print(f"selective notch : {sel:12,.0f} simulated s per wall s")
     print(f"overhead        : {100 * (off / sel - 1):6.1f} %")
