@@ -168,3 +168,29 @@ def test_wrap_small_wraps_like_wrap_and_ends_on_a_diverged_heading():
         assert wrap_small(a) == pytest.approx(wrap(a))
     # inf and NaN come back as NaN (the divergence guard's business), not a hang
     assert np.isnan(wrap_small(np.inf)) and np.isnan(wrap_small(np.nan))
+
+
+def test_the_loop_without_nrt_leaves_every_reference_count_as_it_was():
+    """_run_row compiles with _nrt=False: its views and its calls must neither leak nor
+    drop a reference to the caller's arrays (a drop would free them under Python)."""
+    import sys
+
+    from dpstation.sim import kernel
+    from dpstation.sim.loop import build_params, initial_state, thruster_model
+
+    waves = {"enabled": True, "hs": 2.0, "w0": 0.8}
+    scenarios = [_scenario(waves=waves, wave_filter={"mode": "selective"})] + [
+        _scenario(waves=waves, actuator={"model": "thrusters", "allocation": a})
+        for a in ("pinv", "qp")]  # the filter chain, both allocations (qp allocates)
+    rows = [r for scn in scenarios for r in rows_for(scn, seed=3)]
+    p = build_params(rows)
+    s = initial_state(rows, p)
+    tp, ap = thruster_model()
+    log = np.zeros((len(rows), 20, kernel.NLOG))
+    arrays = [a for a in (*p, *s, *tp, *ap, log) if isinstance(a, np.ndarray)]
+    before = [sys.getrefcount(a) for a in arrays]
+    for k0 in (0, 200):  # a first call compiles or loads; both must balance
+        kernel.run_steps(p, s, k0, 200, 0.05, log, 10, ap, tp)
+    assert [sys.getrefcount(a) for a in arrays] == before
+    assert np.isfinite(s.eta).all() and (s.wf_on >= 0).all()
+    assert log[:, -1, 0].tolist() == [200 * 0.05 + 190 * 0.05] * len(rows)
