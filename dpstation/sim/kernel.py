@@ -446,6 +446,8 @@ def run_steps(p, s, k0, nsteps, dt, log, log_every, ap, tp):
 # and decrefs each array argument with atomic instructions on every step: a quarter of
 # the step with the wave filter on (measured with perf). Nothing here allocates; the
 # views it takes live no longer than the arrays they view, which the caller holds.
+# ``_nrt`` is a numba target option without a public name (tested with numba 0.68);
+# tests/unit/test_kernel.py checks that reference counts stay balanced.
 @nb.njit(cache=True, nogil=True, fastmath=LOOP_FASTMATH, _nrt=False)
 def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp,  # noqa: C901
              w3, wt, xn, f_new):
