@@ -1,7 +1,8 @@
 """Cost of the wave-filter chain in the batched loop (issue 3: at most +30 %).
 
 Case 3 (PID+AFF, waves, varying ice), batch of 256, with the filter off and with the
-selective adaptive notch (three trackers, the switch and nine notches per vessel).
+selective adaptive notch before the controller (three trackers, the switch and twelve
+notches per vessel).
 
     python benchmarks/bench_wave_filter.py
 """

@@ -261,6 +261,8 @@ def make_tracker_cfg(
         raise ValueError("need 0 < w_lp_end <= w_lp_start")
     if source not in ("position", "force"):
         raise ValueError("source must be 'position' or 'force'")
+    if not hyst >= 0.0:  # the step takes the band's sqrt only when v opposes the sign
+        raise ValueError(f"hyst must be >= 0 (a fraction of the RMS), got {hyst}")
     force = source == "force"
     if w_hp is None:
         w_hp = 0.15 if force else 0.3

@@ -522,7 +522,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp,  # noqa: C901
     eta_r, eta_d, v_d, a_d = s.eta_r[i], s.eta_d[i], s.v_d[i], s.a_d[i]
     wave_x, icev_x, buf = s.wave_x[i], s.icev_x[i], s.buf[i]
     # filter states flat (DOF j at 2 j): the filters take offsets, so the time loop makes
-    # no array views (each costs a pair of atomic reference-count updates)
+    # no array views (with NRT, each cost a pair of atomic reference-count updates)
     afb_z, iso_z = s.afb_z[i].reshape(6), s.iso_z[i].reshape(6)
     aff_z, wf_s = s.aff_z[i].reshape(6), s.wf_s[i].reshape(30)
     ise, iso, w_hat, omega_hat = s.ise[i], s.iso[i], s.w_hat[i], s.omega_hat[i]

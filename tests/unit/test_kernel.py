@@ -179,7 +179,8 @@ def test_the_loop_without_nrt_leaves_every_reference_count_as_it_was():
     from dpstation.sim.loop import build_params, initial_state, thruster_model
 
     waves = {"enabled": True, "hs": 2.0, "w0": 0.8}
-    scenarios = [_scenario(waves=waves, wave_filter={"mode": "selective"})] + [
+    scenarios = [_scenario(waves=waves, wave_filter={"mode": "selective", "track_input": x})
+                 for x in ("position", "disturbance")] + [
         _scenario(waves=waves, actuator={"model": "thrusters", "allocation": a})
         for a in ("pinv", "qp")]  # the filter chain, both allocations (qp allocates)
     rows = [r for scn in scenarios for r in rows_for(scn, seed=3)]
@@ -191,6 +192,9 @@ def test_the_loop_without_nrt_leaves_every_reference_count_as_it_was():
     before = [sys.getrefcount(a) for a in arrays]
     for k0 in (0, 200):  # a first call compiles or loads; both must balance
         kernel.run_steps(p, s, k0, 200, 0.05, log, 10, ap, tp)
+    none = np.zeros((len(rows), 0, kernel.NLOG))
+    for k0 in range(400, 405):  # one step per call, as the live station and tracked mode
+        kernel.run_steps(p, s, k0, 1, 0.05, none, 1, ap, tp)
     assert [sys.getrefcount(a) for a in arrays] == before
     assert np.isfinite(s.eta).all() and (s.wf_on >= 0).all()
-    assert log[:, -1, 0].tolist() == [200 * 0.05 + 190 * 0.05] * len(rows)
+    assert log[:, -1, 0].tolist() == [(200 + 190) * 0.05] * len(rows)  # k0 + 19 * 10

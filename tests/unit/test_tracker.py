@@ -184,3 +184,8 @@ def test_force_input_is_unbiased_on_a_long_record(w0):
     u = wave_force(4.0, w0, t.size, rng)
     om = tr.tracker_run(tr.make_tracker_cfg(source="force", det_ratio=1e9), u, DT)
     assert abs(om[-1] / w0 - 1.0) < 0.03
+
+
+def test_a_negative_hysteresis_is_refused():
+    with pytest.raises(ValueError, match="hyst"):
+        tr.make_tracker_cfg(hyst=-0.1)
