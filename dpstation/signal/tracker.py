@@ -411,11 +411,11 @@ def _step_position(state: np.ndarray, cfg: np.ndarray, x: float, t: float, dt: f
     sgn = state[S_SIGN]
     new_sign = 0.0
     # the band (>= 0) matters only when v opposes the held sign: the sqrt only then
-    if (v > 0.0 and sgn <= 0.0) or (v < 0.0 and sgn >= 0.0):
-        band = cfg[C_HYST] * math.sqrt(state[S_MS])
-        if v > band and sgn <= 0.0:
+    if v > 0.0 and sgn <= 0.0:
+        if v > cfg[C_HYST] * math.sqrt(state[S_MS]):
             new_sign = 1.0
-        elif v < -band and sgn >= 0.0:
+    elif v < 0.0 and sgn >= 0.0:
+        if v < -cfg[C_HYST] * math.sqrt(state[S_MS]):
             new_sign = -1.0
     if new_sign != 0.0:
         had_sign = sgn != 0.0

@@ -715,8 +715,8 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp,  # noqa: C901
             g = on * wf_post
             if wf_post != 0:
                 for j in range(3):
-                    yf = notch_tv_step_k(gw[j], nk1[j], nk0[j], wf_c, wf_s, 2 * (6 + j),
-                                         tau_c[j])
+                    gj, g1, g0 = gw[j], nk1[j], nk0[j]
+                    yf = notch_tv_step_k(gj, g1, g0, wf_c, wf_s, 2 * (6 + j), tau_c[j])
                     tau_c[j] = g * yf + (1.0 - g) * tau_c[j]
         # 5. metrics (Section 7.1.7) on the state at t_k
         ise0 += en * en * dt

@@ -196,5 +196,6 @@ def test_the_loop_without_nrt_leaves_every_reference_count_as_it_was():
     for k0 in range(400, 405):  # one step per call, as the live station and tracked mode
         kernel.run_steps(p, s, k0, 1, 0.05, none, 1, ap, tp)
     assert [sys.getrefcount(a) for a in arrays] == before
-    assert np.isfinite(s.eta).all() and (s.wf_on >= 0).all()
+    assert np.isfinite(s.eta).all()
+    assert s.wf_on.tolist() == [1.0, 1.0, 0.0, 0.0]  # the filtered rows ran the chain, on
     assert log[:, -1, 0].tolist() == [(200 + 190) * 0.05] * len(rows)  # k0 + 19 * 10
