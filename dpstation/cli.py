@@ -1,10 +1,13 @@
-"""Command line: ``dpstation run | case-study | report | station``."""
+"""Command line: ``dpstation run | case-study | report | sweep | stability | station | cc |
+os | replay``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from dpstation.sim.scenario import ScenarioError
 
@@ -81,6 +84,52 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep_grid(text: str) -> list[float]:
+    parts = text.split(":")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise ScenarioError(f"--sweep: expected LO:HI:N, e.g. 0.2:1.3:12, got {text!r}") from None
+    if not (0 < lo < hi < np.inf and n >= 2):
+        raise ScenarioError(f"--sweep: need 0 < LO < HI and N >= 2, got {text!r}")
+    return [float(w) for w in np.linspace(lo, hi, n)]
+
+
+def _cmd_stability(args: argparse.Namespace) -> int:
+    from dpstation.sim import stability as sb
+    from dpstation.sim.scenario import load_scenario
+
+    scn = load_scenario(args.scenario, args.set or [])
+    names = [st.name for st in scn.strategies]
+    for n in args.strategy or []:
+        if n not in names:
+            raise ScenarioError(f"--strategy: no strategy {n!r} in {args.scenario} "
+                                f"(it has {', '.join(names)})")
+    chosen = [st for st in scn.strategies if not args.strategy or st.name in args.strategy]
+    head = f"{scn.title}: closed loop linearised at rest (dt {scn.dt:g} s)"
+    if args.sweep is None:
+        if args.notch is not None:
+            chosen = [sb.with_notch(st, args.notch, args.placement)
+                      if st.wave_filter.mode != "off" else st for st in chosen]
+        table = sb.format_modes(sb.linearise(scn, chosen))
+        print(f"{head}\n{table}")
+        return 0
+    grid = _sweep_grid(args.sweep)
+    out = [head]
+    for st in chosen:
+        modes = sb.notch_sweep(scn, st, grid, args.placement)
+        out.append(sb.format_modes(modes))
+        for a, b in zip(modes, modes[1:], strict=False):
+            if a.stable != b.stable:
+                out.append(f"  {st.name}: {'stable' if a.stable else 'unstable'} with the "
+                           f"notch at {a.notch[0]:g}, {'stable' if b.stable else 'unstable'} "
+                           f"at {b.notch[0]:g} rad/s")
+    print("\n".join(out))
+    return 0
+
+
 def _endpoints(text: str) -> list[str]:
     return [e.strip() for e in text.split(",") if e.strip()]
 
@@ -148,6 +197,20 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", default=None, help="output directory")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(func=_cmd_sweep)
+
+    sb = sub.add_parser("stability", help="closed-loop eigenvalues at rest; with --sweep, the "
+                        "notch frequencies that destabilise the loop (Sec. 6.2)")
+    sb.add_argument("scenario", help="scenario TOML (generalized actuator model)")
+    sb.add_argument("--strategy", action="append", metavar="NAME",
+                    help="analyse this strategy only (repeatable; default all)")
+    sb.add_argument("--notch", type=float, default=None, metavar="W",
+                    help="fix the wave filters' notch at W rad/s (needed for tracked ones)")
+    sb.add_argument("--placement", choices=("pre", "post"), default=None,
+                    help="notch before or after the controller (default the strategy's)")
+    sb.add_argument("--sweep", default=None, metavar="LO:HI:N",
+                    help="each strategy with the notch at N frequencies from LO to HI rad/s")
+    sb.add_argument("--set", action="append", metavar="KEY=VALUE")
+    sb.set_defaults(func=_cmd_stability)
 
     cc = sub.add_parser("cc", help="headless control computer serving stations over zenoh")
     cc.add_argument("--scenario", default=str(_default_station_scenario()))

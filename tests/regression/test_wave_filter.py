@@ -6,16 +6,24 @@ import pytest
 from dpstation.reports.thesis_values import CHAPTER6_TABLES
 from dpstation.sim.loop import rows_for, simulate
 from dpstation.sim.scenario import load_scenario
+from dpstation.sim.stability import linearise, with_notch
 from tests.conftest import SCENARIOS
 
 
-def _ratios(name: str, overrides=()):
+def _ratios(name: str, overrides=(), final=False):
     scn = load_scenario(SCENARIOS / name, list(overrides))
     r = simulate(rows_for(scn), log=True)
     base = r.names().index(scn.baseline)
     out = {n: (r.ise[i] / r.ise[base], r.iso[i] / r.iso[base], bool(r.diverged[i]), r.log[i])
            for i, n in enumerate(r.names())}
+    if final:
+        return scn, out, {n: r.final_state.omega_hat[i] for i, n in enumerate(r.names())}
     return out
+
+
+@pytest.fixture(scope="module")
+def extreme():
+    return _ratios("ch6_extreme_ice.toml", final=True)
 
 
 @pytest.fixture(scope="module")
@@ -72,10 +80,25 @@ def test_selective_switch_follows_algorithm_6_2_under_ice():
     assert crossed[-1] + 100.0 <= back <= crossed[-1] + 100.0 + 0.5 + 1e-9
 
 
-def test_extreme_ice_selective_stays_bounded_non_selective_is_worse():
-    r = _ratios("ch6_extreme_ice.toml")
+def test_extreme_ice_selective_stays_bounded_non_selective_is_worse(extreme):
+    _, r, _ = extreme
     for sel, non in (("pre-controller", "non-selective pre"),
                      ("post-controller", "non-selective post")):
         assert not r[sel][2]
         assert (r[sel][0] < 1.05).all()
         assert (r[non][0] > r[sel][0]).all()
+
+
+def test_extreme_ice_non_selective_notch_stays_where_the_loop_is_stable(extreme):
+    """Why our non-selective filters do not go unstable under the extreme ice (Table
+    6.3.3, docs/validation.md): the trackers never take the notch down to where the
+    linearised loop is unstable, though Algorithm 6.1's lower bound 0.3 rad/s lies there."""
+    scn, r, final = extreme
+    for name in ("non-selective pre", "non-selective post"):
+        st = next(s for s in scn.strategies if s.name == name)
+        t, om = r[name][3][:, 0], r[name][3][:, 27]  # the surge estimate as logged
+        lowest = float(om[t >= st.wave_filter.t_init].min())
+        loops = [with_notch(st, final[name]), with_notch(st, lowest), with_notch(st, 0.3)]
+        at_end, at_lowest, at_bound = linearise(scn, loops)
+        assert at_end.stable and at_lowest.stable
+        assert not at_bound.stable

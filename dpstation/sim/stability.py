@@ -1,0 +1,239 @@
+"""Local stability of the closed loop: the kernel's own step, linearised at rest.
+
+Why: a notch in the loop adds phase lag below its centre frequency (Section 6.2), so a
+notch that sits too low destabilises the station keeping. Thrust saturation then bounds
+the growing oscillation in a limit cycle, which a position-error divergence flag does
+not see. This module answers "is the loop stable with the notch at w?" exactly for the
+implemented discrete loop (discretisation, delay line, thruster lag and every filter
+included): it perturbs each state of the loop in turn, runs the kernel and takes the
+eigenvalues of the resulting map.
+
+Method. With the environment, sensor noise and predictive pulses off and the vessel
+at rest at the origin (heading 0, setpoint 0) the step ``x[k+1] = F(x[k])`` is smooth,
+``F(0) = 0``, and every nonlinearity (cubic stiffness and damping, Coriolis-free rigid
+body, heading rotations, saturation far away) is flat to first order. The AFF delay
+line is a ring indexed by ``k mod L``, so the map is periodic with period ``L`` (its
+length); we take the Jacobian ``J`` of ``L`` steps by forward differences (the map is
+linear to rounding at a perturbation of 1e-6 in SI units, see the tests) and report
+the continuous-equivalent eigenvalues ``s = log(mu) / (L dt)`` of ``J``. The loop is
+asymptotically stable when every ``Re s < 0``. Coordinates the step leaves untouched
+(e.g. the pre-controller notch states when the notch is after the controller) are
+dropped: they would add eigenvalues 1 that belong to no loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from dpstation.sim import kernel
+from dpstation.sim.loop import Row, build_params, initial_state, thruster_model
+from dpstation.sim.scenario import (
+    IceSpec,
+    Scenario,
+    ScenarioError,
+    StrategySpec,
+)
+
+#: The state fields the closed loop feeds back (the rest are metrics, displays,
+#: exogenous noise filters or the tracker, which a fixed notch does not read).
+LOOP_FIELDS = ("eta", "nu", "tau", "z", "buf", "afb_z", "aff_z", "wf_s")
+
+#: Perturbation of each state [SI]; the map is linear at rest, so its size only has to
+#: keep the quadratic terms (Coriolis, heading rotation) below rounding.
+STEP = 1e-6
+
+
+@dataclass(frozen=True)
+class LoopModes:
+    """Eigenvalues of a linearised closed loop.
+
+    Attributes
+    ----------
+    name : the strategy's name.
+    notch : fixed notch frequencies analysed, surge, sway, yaw [rad/s]; None without a
+        wave filter.
+    placement : ``"pre"`` or ``"post"`` (Section 6.2.2), None without a wave filter.
+    s : continuous-equivalent eigenvalues ``log(mu) / (L dt)`` [1/s], least stable first;
+        eigenvalues ``mu = 0`` of the map (delay-line slots) are left out.
+    """
+
+    name: str
+    notch: tuple[float, float, float] | None
+    placement: str | None
+    s: np.ndarray
+
+    @property
+    def growth_rate(self) -> float:
+        """Largest real part [1/s]: < 0 stable, > 0 an oscillation that grows as exp."""
+        return float(self.s[0].real)
+
+    @property
+    def stable(self) -> bool:
+        return self.growth_rate < 0.0
+
+    @property
+    def frequency(self) -> float:
+        """Frequency of the least stable mode [rad/s] (0 for a real one)."""
+        return float(abs(self.s[0].imag))
+
+    @property
+    def damping(self) -> float:
+        """Relative damping ``-Re s / |s|`` of the least stable mode (< 0 if it grows)."""
+        s0 = self.s[0]
+        return float(-s0.real / abs(s0)) if abs(s0) > 0 else 1.0
+
+
+def at_rest(scenario: Scenario) -> Scenario:
+    """``scenario`` with the environment, sensor noise and setpoint taken away.
+
+    What is left is the loop itself: vessel, thruster lag, reference model at rest,
+    controller, AFF delay line and filters.
+    """
+    if scenario.actuator.model != "generalized":
+        raise ScenarioError(
+            "stability: needs actuator.model = \"generalized\" (the per-thruster model's "
+            "reversal logic at zero thrust has no linearisation at rest)")
+    rest = dataclasses.replace
+    return rest(
+        scenario,
+        waves=rest(scenario.waves, enabled=False),
+        ice=IceSpec(),
+        sine=rest(scenario.sine, amplitude=(0.0, 0.0, 0.0), w=0.0),
+        sensors=rest(scenario.sensors, enabled=False),
+        reference=rest(scenario.reference, setpoint=(0.0, 0.0), heading_deg=0.0),
+        strategies=tuple(
+            rest(st, predictive=rest(st.predictive, enabled=False))
+            for st in scenario.strategies),
+    )
+
+
+def with_notch(strategy: StrategySpec, w: float | Sequence[float],
+               placement: str | None = None) -> StrategySpec:
+    """``strategy`` with its wave filter replaced by the fixed notch h_n3 (6.6) at ``w``.
+
+    ``w`` [rad/s] is one frequency for all three DOFs or one per DOF (surge, sway, yaw).
+    The tracked and switched modes are nonlinear (the tracker moves the notch, the
+    switch takes it out); linearised, they are this notch at the frequencies the
+    trackers hold, switched on.
+    """
+    ws = (w, w, w) if np.ndim(w) == 0 else tuple(w)
+    if len(ws) != 3 or not all(math.isfinite(x) and x > 0 for x in ws):
+        raise ScenarioError(f"stability: notch frequency must be > 0 rad/s (one, or one per "
+                            f"DOF), got {w!r}")
+    ws = tuple(float(x) for x in ws)
+    wf = strategy.wave_filter
+    placement = wf.placement if placement is None else placement
+    if placement not in ("pre", "post"):
+        raise ScenarioError(f"stability: placement must be 'pre' or 'post', got {placement!r}")
+    return dataclasses.replace(strategy, wave_filter=dataclasses.replace(
+        wf, mode="notch", placement=placement, w_fixed=ws))
+
+
+def _flat(s: kernel.State, i: int) -> np.ndarray:
+    return np.concatenate([getattr(s, f)[i].ravel() for f in LOOP_FIELDS])
+
+
+def _set_flat(s: kernel.State, i: int, x: np.ndarray) -> None:
+    k = 0
+    for f in LOOP_FIELDS:
+        a = getattr(s, f)[i]
+        a[...] = x[k:k + a.size].reshape(a.shape)
+        k += a.size
+
+
+def linearise(scenario: Scenario, strategies: Sequence[StrategySpec]) -> list[LoopModes]:
+    """Closed-loop eigenvalues of ``strategies`` in ``scenario``'s loop, at rest.
+
+    Parameters
+    ----------
+    scenario : any scenario with the generalized actuator model (Eqs. (2.1)-(2.2));
+        its environment is switched off (:func:`at_rest`).
+    strategies : strategies to analyse; a tracked or switched wave filter must first be
+        fixed with :func:`with_notch`.
+
+    Returns
+    -------
+    One :class:`LoopModes` per strategy, in order.
+    """
+    scn = at_rest(scenario)
+    for st in strategies:
+        if st.wave_filter.mode in ("adaptive", "selective"):
+            raise ScenarioError(
+                f"stability: strategy {st.name!r} tracks its notch "
+                f"(wave_filter.mode = {st.wave_filter.mode!r}); fix it with a notch "
+                "frequency (--notch) to analyse the loop it makes there")
+    strategies = [dataclasses.replace(st, predictive=dataclasses.replace(
+        st.predictive, enabled=False)) for st in strategies]
+    # one batch: per strategy the unperturbed row, then one row per state coordinate
+    rows0 = [Row(scn, st, scn.seed) for st in strategies]
+    probe = initial_state(rows0, build_params(rows0))
+    nx = _flat(probe, 0).size
+    rows = [Row(scn, st, scn.seed) for st in strategies for _ in range(nx + 1)]
+    params = build_params(rows)
+    state = initial_state(rows, params)
+    nbuf = state.buf.shape[1]
+    for b in range(len(strategies)):
+        for c in range(nx):
+            x = np.zeros(nx)
+            x[c] = STEP
+            _set_flat(state, b * (nx + 1) + 1 + c, x)
+    dt = scn.dt
+    # past every t_init (the filter in the loop) and at a ring phase of 0
+    t_on = max(st.wave_filter.t_init for st in strategies)
+    k0 = nbuf * (int(math.ceil(t_on / dt)) // nbuf + 1)
+    tp, ap = thruster_model()
+    kernel.run_steps(params, state, k0, nbuf, dt, np.zeros((len(rows), 0, kernel.NLOG)),
+                     1, ap, tp)
+    out = []
+    for b, st in enumerate(strategies):
+        r0 = b * (nx + 1)
+        x0 = _flat(state, r0)
+        jac = np.column_stack([(_flat(state, r0 + 1 + c) - x0) / STEP for c in range(nx)])
+        out.append(_modes(st, jac, nbuf * dt))
+    return out
+
+
+def _modes(st: StrategySpec, jac: np.ndarray, period: float) -> LoopModes:
+    eye = np.eye(jac.shape[0])
+    # coordinates the step neither moves nor lets act on anything else
+    idle = np.all(jac == eye, axis=0) & np.all(jac == eye, axis=1)
+    mu = np.linalg.eigvals(jac[np.ix_(~idle, ~idle)])
+    mu = mu[mu != 0]
+    s = np.log(mu.astype(complex)) / period
+    s = s[np.argsort(-s.real, kind="stable")]
+    wf = st.wave_filter
+    filtered = wf.mode != "off"
+    return LoopModes(st.name, tuple(float(x) for x in wf.w_fixed) if filtered else None,
+                     wf.placement if filtered else None, s)
+
+
+def notch_sweep(scenario: Scenario, strategy: StrategySpec, w: Sequence[float],
+                placement: str | None = None) -> list[LoopModes]:
+    """:func:`linearise` of ``strategy`` with the fixed notch at each frequency of ``w``."""
+    return linearise(scenario, [dataclasses.replace(with_notch(strategy, float(x), placement),
+                                                    name=f"{strategy.name} @ {float(x):g}")
+                                for x in w])
+
+
+def format_modes(modes: Sequence[LoopModes]) -> str:
+    """A plain-text table: one line per analysed loop."""
+    lines = [f"{'strategy':28s} {'notch':>8s} {'place':>5s} {'growth 1/s':>11s} "
+             f"{'freq rad/s':>10s} {'damping':>8s}  verdict"]
+    for m in modes:
+        if m.notch is None:
+            notch = f"{'-':>8s}"
+        elif m.notch[0] == m.notch[1] == m.notch[2]:
+            notch = f"{m.notch[0]:8.3f}"
+        else:
+            notch = "/".join(f"{x:.2f}" for x in m.notch)
+        lines.append(f"{m.name[:28]:28s} {notch} {m.placement or '-':>5s} "
+                     f"{m.growth_rate:11.5f} {m.frequency:10.4f} {m.damping:8.4f}  "
+                     f"{'stable' if m.stable else 'UNSTABLE'}")
+    return "\n".join(lines)
+
+

@@ -1,0 +1,128 @@
+"""Closed-loop stability at rest (dpstation.sim.stability) against time-domain runs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dpstation.cli import main
+from dpstation.sim import stability as sb
+from dpstation.sim.loop import Row, simulate
+from dpstation.sim.scenario import (
+    IceSpec,
+    ScenarioError,
+    StepIceSpec,
+    load_scenario,
+)
+from tests.conftest import SCENARIOS
+
+
+@pytest.fixture(scope="module")
+def ch6():
+    return load_scenario(SCENARIOS / "ch6_waves_only.toml")
+
+
+def _aff(scn):
+    return next(st for st in scn.strategies if st.wave_filter.mode == "off")
+
+
+def _peaks_growth(t: np.ndarray, x: np.ndarray, t0: float, t1: float) -> tuple[float, float]:
+    """Growth rate of an oscillation from a straight-line fit of the log of its peaks,
+    and its frequency from the mean spacing of its zero crossings."""
+    sel = (t >= t0) & (t <= t1)
+    t, x = t[sel], x[sel]
+    z = np.flatnonzero(np.diff(np.sign(x)) != 0)
+    peaks = [np.argmax(np.abs(x[a:b])) + a for a, b in zip(z[:-1], z[1:], strict=True)]
+    rate = np.polyfit(t[peaks], np.log(np.abs(x[peaks])), 1)[0]
+    return float(rate), float(np.pi / np.mean(np.diff(t[z])))
+
+
+def test_a_notch_too_low_grows_in_the_simulation_as_the_eigenvalues_say(ch6):
+    """Eigenvalues of the linearised step against a run of the nonlinear loop: a small
+    impact excites the loop with the notch at 0.3 rad/s before the controller; the
+    oscillation must grow at the predicted rate and frequency while it is small."""
+    notch = dataclasses.replace(sb.with_notch(_aff(ch6), 0.3, "pre"), name="notch 0.3")
+    scn = dataclasses.replace(
+        ch6, waves=dataclasses.replace(ch6.waves, enabled=False), strategies=(notch,),
+        ice=IceSpec(step=StepIceSpec(enabled=True, force=1e3, angle_deg=30.0,
+                                     point=(20.0, 0.0), time=20.0)))
+    (modes,) = sb.linearise(scn, [notch])
+    assert not modes.stable
+    r = simulate([Row(scn, notch, 1)], log=True)
+    log = r.log[0]
+    t = log[:, 0]
+    rates = []
+    for col in (1, 2):  # north, east deviation from the reference
+        rate, freq = _peaks_growth(t, log[:, col] - log[:, col + 6], 150.0, 590.0)
+        rates.append(rate)
+        # the oscillating modes of the linearisation all lie near this frequency
+        assert freq == pytest.approx(modes.frequency, rel=0.02)
+    # the fastest-growing DOF grows at the predicted rate (small: no saturation yet)
+    assert np.abs(log[:, 13:16]).max(axis=0)[0] < 0.5 * ch6.actuator.tau_max[0]
+    assert max(rates) == pytest.approx(modes.growth_rate, rel=0.1)
+    # and every measured rate is one of the predicted ones
+    predicted = modes.s[modes.s.imag != 0].real
+    for rate in rates:
+        assert np.min(np.abs(predicted - rate)) < 0.1 * modes.growth_rate
+
+
+def test_the_thesis_loops_without_a_filter_are_stable():
+    for name in ("ch6_waves_only.toml", "case1_sideways.toml", "case2_headon.toml"):
+        scn = load_scenario(SCENARIOS / name)
+        plain = [st for st in scn.strategies if st.wave_filter.mode == "off"]
+        for m in sb.linearise(scn, plain):
+            assert m.stable, (name, m.name, m.growth_rate)
+
+
+def test_a_batch_gives_what_each_loop_gives_alone(ch6):
+    aff = _aff(ch6)
+    loops = [aff, sb.with_notch(aff, 0.35, "pre"), sb.with_notch(aff, 0.35, "post")]
+    together = sb.linearise(ch6, loops)
+    for st, m in zip(loops, together, strict=True):
+        (alone,) = sb.linearise(ch6, [st])
+        np.testing.assert_array_equal(m.s, alone.s)
+
+
+def test_the_map_is_linear_at_rest(ch6, monkeypatch):
+    """A hundred times the perturbation gives the same eigenvalues: the Jacobian is not a
+    secant of something curved."""
+    st = sb.with_notch(_aff(ch6), 0.4, "pre")
+    (small,) = sb.linearise(ch6, [st])
+    monkeypatch.setattr(sb, "STEP", 1e-4)
+    (large,) = sb.linearise(ch6, [st])
+    np.testing.assert_allclose(large.s[:6], small.s[:6], rtol=1e-6)
+
+
+def test_sweep_brackets_where_the_notch_destabilises(ch6):
+    modes = sb.notch_sweep(ch6, _aff(ch6), [0.3, 1.1], "pre")
+    assert [m.stable for m in modes] == [False, True]
+    assert [m.notch for m in modes] == [(0.3, 0.3, 0.3), (1.1, 1.1, 1.1)]
+
+
+def test_refusals_name_what_is_wrong(ch6):
+    tracked = next(st for st in ch6.strategies if st.wave_filter.mode == "selective")
+    with pytest.raises(ScenarioError, match="tracks its notch"):
+        sb.linearise(ch6, [tracked])
+    for bad in (0.0, float("nan"), (0.5, 0.5)):
+        with pytest.raises(ScenarioError, match="notch frequency must be > 0"):
+            sb.with_notch(tracked, bad)
+    with pytest.raises(ScenarioError, match="placement"):
+        sb.with_notch(tracked, 0.5, "middle")
+    mt = load_scenario(SCENARIOS / "mt_case1_sideways.toml")
+    with pytest.raises(ScenarioError, match="generalized"):
+        sb.linearise(mt, list(mt.strategies))
+
+
+def test_cli_sweep_and_its_errors(capsys):
+    path = str(SCENARIOS / "ch6_waves_only.toml")
+    assert main(["stability", path, "--strategy", "AFF", "--sweep", "0.3:0.6:4"]) == 0
+    out = capsys.readouterr().out
+    assert "unstable with the notch at 0.4, stable at 0.5 rad/s" in out
+    assert main(["stability", path, "--sweep", "0.6:0.3:4"]) == 2
+    assert "--sweep: need 0 < LO < HI" in capsys.readouterr().err
+    assert main(["stability", path, "--strategy", "nope"]) == 2
+    assert "no strategy 'nope'" in capsys.readouterr().err
+    assert main(["stability", path]) == 2  # tracked filters need --notch
+    assert "--notch" in capsys.readouterr().err
