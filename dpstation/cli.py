@@ -16,6 +16,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from dpstation.reports.case_study import run_scenario, write_json
     from dpstation.sim.metrics import format_position_ise, format_ratio_table
     from dpstation.sim.scenario import load_scenario
+    from dpstation.sim.stability import final_notch_modes, format_modes
 
     scn = load_scenario(args.scenario, args.set or [])
     out_dir = Path(args.out) if args.out else Path("out") / scn.name
@@ -23,6 +24,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"{scn.title}  ({scn.duration:g} s, dt {scn.dt:g} s, seed {scn.seed})")
     print(format_ratio_table(out.metrics, scn.baseline))
     print(format_position_ise(out.metrics, scn.baseline))
+    modes = final_notch_modes(scn, out.result.final_state.omega_hat)
+    if modes:
+        print("loop with the notch where the trackers ended, linearised at rest "
+              "(docs/wave_filter.md):")
+        print(format_modes(modes))
     print(f"wrote {len(out.files)} files to {out_dir}")
     if args.json:
         write_json(Path(args.json), out)

@@ -220,17 +220,40 @@ def notch_sweep(scenario: Scenario, strategy: StrategySpec, w: Sequence[float],
                                 for x in w])
 
 
+def final_notch_modes(scenario: Scenario, final_omega_hat: np.ndarray) -> list[LoopModes]:
+    """The loop of each tracked-notch strategy with the notch where its trackers ended.
+
+    Parameters
+    ----------
+    scenario : the scenario that was run (rows in the order of its strategies).
+    final_omega_hat : (n_strategies, 3) tracker estimates at the end of the run
+        (``BatchResult.final_state.omega_hat``).
+
+    Returns
+    -------
+    One :class:`LoopModes` per strategy with an adaptive or selective filter and finite
+    estimates; none for the per-thruster actuator model (not linearisable at rest).
+    """
+    if scenario.actuator.model != "generalized":
+        return []
+    loops = [dataclasses.replace(with_notch(st, final_omega_hat[i]), name=st.name)
+             for i, st in enumerate(scenario.strategies)
+             if st.wave_filter.mode in ("adaptive", "selective")
+             and np.all(np.isfinite(final_omega_hat[i]))]
+    return linearise(scenario, loops) if loops else []
+
+
 def format_modes(modes: Sequence[LoopModes]) -> str:
     """A plain-text table: one line per analysed loop."""
-    lines = [f"{'strategy':28s} {'notch':>8s} {'place':>5s} {'growth 1/s':>11s} "
+    lines = [f"{'strategy':28s} {'notch rad/s':>14s} {'place':>5s} {'growth 1/s':>11s} "
              f"{'freq rad/s':>10s} {'damping':>8s}  verdict"]
     for m in modes:
         if m.notch is None:
-            notch = f"{'-':>8s}"
+            notch = f"{'-':>14s}"
         elif m.notch[0] == m.notch[1] == m.notch[2]:
-            notch = f"{m.notch[0]:8.3f}"
-        else:
-            notch = "/".join(f"{x:.2f}" for x in m.notch)
+            notch = f"{m.notch[0]:14.3f}"
+        else:  # one per DOF
+            notch = f"{'/'.join(f'{x:.2f}' for x in m.notch):>14s}"
         lines.append(f"{m.name[:28]:28s} {notch} {m.placement or '-':>5s} "
                      f"{m.growth_rate:11.5f} {m.frequency:10.4f} {m.damping:8.4f}  "
                      f"{'stable' if m.stable else 'UNSTABLE'}")

@@ -126,3 +126,25 @@ def test_cli_sweep_and_its_errors(capsys):
     assert "no strategy 'nope'" in capsys.readouterr().err
     assert main(["stability", path]) == 2  # tracked filters need --notch
     assert "--notch" in capsys.readouterr().err
+
+
+def test_run_reports_the_loop_at_the_trackers_final_notch(capsys, tmp_path):
+    """`dpstation run` analyses each tracked-notch strategy with the notch where its
+    trackers ended. A swell at 0.4 rad/s takes the notch below the floor before the
+    controller (0.45 rad/s, docs/wave_filter.md): the report must say UNSTABLE there."""
+    over = ["duration=300.0", "waves.w0=0.4"]
+    path = str(SCENARIOS / "ch6_waves_only.toml")
+    assert main(["run", path, "--quiet", "--out", str(tmp_path)]
+                + [a for o in over for a in ("--set", o)]) == 0
+    out = capsys.readouterr().out
+    scn = load_scenario(SCENARIOS / "ch6_waves_only.toml", over)
+    r = simulate([Row(scn, st, scn.seed) for st in scn.strategies])
+    modes = sb.final_notch_modes(scn, r.final_state.omega_hat)
+    tracked = [i for i, st in enumerate(scn.strategies) if st.wave_filter.mode != "off"]
+    assert [m.name for m in modes] == [scn.strategies[i].name for i in tracked]
+    table = out.split("loop with the notch where the trackers ended")[1].splitlines()
+    for m, i in zip(modes, tracked, strict=True):
+        assert m.notch == tuple(r.final_state.omega_hat[i])
+        (line,) = [ln for ln in table if ln.startswith(m.name + " ")]
+        assert line.endswith("stable" if m.stable else "UNSTABLE")
+    assert any(not m.stable for m in modes if m.placement == "pre")
