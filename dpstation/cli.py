@@ -24,15 +24,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"{scn.title}  ({scn.duration:g} s, dt {scn.dt:g} s, seed {scn.seed})")
     print(format_ratio_table(out.metrics, scn.baseline))
     print(format_position_ise(out.metrics, scn.baseline))
+    print(f"wrote {len(out.files)} files to {out_dir}")
+    if args.json:
+        write_json(Path(args.json), out)
+        print(f"wrote {args.json}")
     modes = final_notch_modes(scn, out.result.final_state.omega_hat)
     if modes:
         print("loop with the notch where the trackers ended, linearised at rest "
               "(docs/wave_filter.md):")
         print(format_modes(modes))
-    print(f"wrote {len(out.files)} files to {out_dir}")
-    if args.json:
-        write_json(Path(args.json), out)
-        print(f"wrote {args.json}")
     return 0
 
 
@@ -91,6 +91,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _sweep_grid(text: str) -> list[float]:
+    """Notch frequencies of ``--sweep LO:HI:N``; a ScenarioError naming what is wrong."""
+    from dpstation.sim.stability import MAX_SWEEP
+
     parts = text.split(":")
     try:
         if len(parts) != 3:
@@ -98,15 +101,21 @@ def _sweep_grid(text: str) -> list[float]:
         lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
     except ValueError:
         raise ScenarioError(f"--sweep: expected LO:HI:N, e.g. 0.2:1.3:12, got {text!r}") from None
-    if not (0 < lo < hi < np.inf and n >= 2):
-        raise ScenarioError(f"--sweep: need 0 < LO < HI and N >= 2, got {text!r}")
+    if not (0 < lo < hi < np.inf and 2 <= n <= MAX_SWEEP):
+        raise ScenarioError(f"--sweep: need 0 < LO < HI and 2 <= N <= {MAX_SWEEP}, "
+                            f"got {text!r}")
     return [float(w) for w in np.linspace(lo, hi, n)]
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
+    """Closed-loop eigenvalues of a scenario's strategies, or a notch-frequency sweep."""
     from dpstation.sim import stability as sb
     from dpstation.sim.scenario import load_scenario
 
+    if args.sweep is not None and args.notch is not None:
+        raise ScenarioError("--notch and --sweep exclude each other (the sweep sets the notch)")
+    if args.placement is not None and args.sweep is None and args.notch is None:
+        raise ScenarioError("--placement needs --notch or --sweep")
     scn = load_scenario(args.scenario, args.set or [])
     names = [st.name for st in scn.strategies]
     for n in args.strategy or []:
@@ -210,11 +219,13 @@ def build_parser() -> argparse.ArgumentParser:
     sb.add_argument("--strategy", action="append", metavar="NAME",
                     help="analyse this strategy only (repeatable; default all)")
     sb.add_argument("--notch", type=float, default=None, metavar="W",
-                    help="fix the wave filters' notch at W rad/s (needed for tracked ones)")
+                    help="fix the notch of every strategy that has a wave filter at W rad/s "
+                         "(needed for tracked ones; unfiltered strategies stay unfiltered)")
     sb.add_argument("--placement", choices=("pre", "post"), default=None,
                     help="notch before or after the controller (default the strategy's)")
     sb.add_argument("--sweep", default=None, metavar="LO:HI:N",
-                    help="each strategy with the notch at N frequencies from LO to HI rad/s")
+                    help="each strategy (filtered or not) with the notch at N frequencies "
+                         "from LO to HI rad/s")
     sb.add_argument("--set", action="append", metavar="KEY=VALUE")
     sb.set_defaults(func=_cmd_stability)
 

@@ -39,27 +39,42 @@ from dpstation.sim.scenario import (
     StrategySpec,
 )
 
-#: The state fields the closed loop feeds back (the rest are metrics, displays,
-#: exogenous noise filters or the tracker, which a fixed notch does not read).
+#: The state fields the closed loop feeds back. The rest are rebuilt every step before
+#: use (tau_c, tau_ff, tau_env), metrics (ise, iso, iso_z, max_pos), exogenous noise
+#: filters (at zero gain here), the reference model (autonomous, at rest here) or the
+#: tracker and switch, which a fixed notch does not read.
 LOOP_FIELDS = ("eta", "nu", "tau", "z", "buf", "afb_z", "aff_z", "wf_s")
 
 #: Perturbation of each state [SI]; the map is linear at rest, so its size only has to
 #: keep the quadratic terms (Coriolis, heading rotation) below rounding.
 STEP = 1e-6
 
+#: Eigenvalues of the L-step map below this modulus are left out: delay-line slots
+#: (exactly 0) and the rounding left where the AFF's delay line cancels itself; a mode
+#: that small decays faster than ln(1e9) / (L dt), over 100 1/s at dt = 0.05.
+MU_NEGLIGIBLE = 1e-9
 
-@dataclass(frozen=True)
+#: Most notch frequencies one sweep takes (each costs a batch of some 80 rows).
+MAX_SWEEP = 1000
+
+
+@dataclass(frozen=True, eq=False)
 class LoopModes:
     """Eigenvalues of a linearised closed loop.
 
     Attributes
     ----------
-    name : the strategy's name.
-    notch : fixed notch frequencies analysed, surge, sway, yaw [rad/s]; None without a
+    name : str
+        The strategy's name.
+    notch : tuple of 3 float or None
+        Fixed notch frequencies analysed, surge, sway, yaw [rad/s]; None without a
         wave filter.
-    placement : ``"pre"`` or ``"post"`` (Section 6.2.2), None without a wave filter.
-    s : continuous-equivalent eigenvalues ``log(mu) / (L dt)`` [1/s], least stable first;
-        eigenvalues ``mu = 0`` of the map (delay-line slots) are left out.
+    placement : str or None
+        ``"pre"`` or ``"post"`` (Section 6.2.2); None without a wave filter.
+    s : complex ndarray
+        Continuous-equivalent eigenvalues ``log(mu) / (L dt)`` [1/s], least stable
+        first; ``|mu| < MU_NEGLIGIBLE`` left out. Imaginary parts alias beyond
+        ``pi / (L dt)`` (21 rad/s for L = 3, dt = 0.05 s).
     """
 
     name: str
@@ -74,6 +89,7 @@ class LoopModes:
 
     @property
     def stable(self) -> bool:
+        """Asymptotically stable: every eigenvalue in the open left half-plane."""
         return self.growth_rate < 0.0
 
     @property
@@ -98,6 +114,10 @@ def at_rest(scenario: Scenario) -> Scenario:
         raise ScenarioError(
             "stability: needs actuator.model = \"generalized\" (the per-thruster model's "
             "reversal logic at zero thrust has no linearisation at rest)")
+    if not all(lo < 0.0 < hi for lo, hi in zip(scenario.actuator.tau_min,
+                                                scenario.actuator.tau_max, strict=True)):
+        raise ScenarioError("stability: needs actuator.tau_min < 0 < tau_max in every DOF "
+                            "(a thrust limit at zero has no linearisation at rest)")
     rest = dataclasses.replace
     return rest(
         scenario,
@@ -158,7 +178,8 @@ def linearise(scenario: Scenario, strategies: Sequence[StrategySpec]) -> list[Lo
 
     Returns
     -------
-    One :class:`LoopModes` per strategy, in order.
+    list of LoopModes
+        One per strategy, in order.
     """
     scn = at_rest(scenario)
     for st in strategies:
@@ -167,8 +188,18 @@ def linearise(scenario: Scenario, strategies: Sequence[StrategySpec]) -> list[Lo
                 f"stability: strategy {st.name!r} tracks its notch "
                 f"(wave_filter.mode = {st.wave_filter.mode!r}); fix it with a notch "
                 "frequency (--notch) to analyse the loop it makes there")
-    strategies = [dataclasses.replace(st, predictive=dataclasses.replace(
-        st.predictive, enabled=False)) for st in strategies]
+    for st in strategies:
+        w_top = max(st.wave_filter.w_fixed)
+        if st.wave_filter.mode == "notch" and w_top * scn.dt >= math.pi:
+            raise ScenarioError(
+                f"stability: notch frequency {w_top:g} rad/s of strategy {st.name!r} is at "
+                f"or above the Nyquist frequency pi / dt = {math.pi / scn.dt:.4g} rad/s")
+    # the strategies given need not be the scenario's (at_rest cleared those): no
+    # predictive pulse, and the filter in the loop from the first step (t_init = 0), so
+    # the analysis can start at step 0 whatever t_init the scenario sets
+    strategies = [dataclasses.replace(
+        st, predictive=dataclasses.replace(st.predictive, enabled=False),
+        wave_filter=dataclasses.replace(st.wave_filter, t_init=0.0)) for st in strategies]
     # one batch: per strategy the unperturbed row, then one row per state coordinate
     rows0 = [Row(scn, st, scn.seed) for st in strategies]
     probe = initial_state(rows0, build_params(rows0))
@@ -183,11 +214,8 @@ def linearise(scenario: Scenario, strategies: Sequence[StrategySpec]) -> list[Lo
             x[c] = STEP
             _set_flat(state, b * (nx + 1) + 1 + c, x)
     dt = scn.dt
-    # past every t_init (the filter in the loop) and at a ring phase of 0
-    t_on = max(st.wave_filter.t_init for st in strategies)
-    k0 = nbuf * (int(math.ceil(t_on / dt)) // nbuf + 1)
     tp, ap = thruster_model()
-    kernel.run_steps(params, state, k0, nbuf, dt, np.zeros((len(rows), 0, kernel.NLOG)),
+    kernel.run_steps(params, state, 0, nbuf, dt, np.zeros((len(rows), 0, kernel.NLOG)),
                      1, ap, tp)
     out = []
     for b, st in enumerate(strategies):
@@ -199,11 +227,20 @@ def linearise(scenario: Scenario, strategies: Sequence[StrategySpec]) -> list[Lo
 
 
 def _modes(st: StrategySpec, jac: np.ndarray, period: float) -> LoopModes:
-    eye = np.eye(jac.shape[0])
-    # coordinates the step neither moves nor lets act on anything else
-    idle = np.all(jac == eye, axis=0) & np.all(jac == eye, axis=1)
-    mu = np.linalg.eigvals(jac[np.ix_(~idle, ~idle)])
-    mu = mu[mu != 0]
+    # Drop coordinates that map to themselves and act on nothing else (identity column:
+    # e.g. the integrator with Ki = 0) or that nothing else acts on (identity row: e.g.
+    # notch states the placement leaves unused). Either way the matrix is block
+    # triangular with a 1 on the diagonal, so the other eigenvalues stay as they are.
+    keep = np.ones(jac.shape[0], dtype=bool)
+    while True:
+        sub = jac[np.ix_(keep, keep)]
+        eye = np.eye(sub.shape[0])
+        idle = np.all(sub == eye, axis=0) | np.all(sub == eye, axis=1)
+        if not idle.any():
+            break
+        keep[np.flatnonzero(keep)[idle]] = False
+    mu = np.linalg.eigvals(jac[np.ix_(keep, keep)])
+    mu = mu[np.abs(mu) >= MU_NEGLIGIBLE]
     s = np.log(mu.astype(complex)) / period
     s = s[np.argsort(-s.real, kind="stable")]
     wf = st.wave_filter
@@ -214,10 +251,20 @@ def _modes(st: StrategySpec, jac: np.ndarray, period: float) -> LoopModes:
 
 def notch_sweep(scenario: Scenario, strategy: StrategySpec, w: Sequence[float],
                 placement: str | None = None) -> list[LoopModes]:
-    """:func:`linearise` of ``strategy`` with the fixed notch at each frequency of ``w``."""
-    return linearise(scenario, [dataclasses.replace(with_notch(strategy, float(x), placement),
-                                                    name=f"{strategy.name} @ {float(x):g}")
-                                for x in w])
+    """:func:`linearise` of ``strategy`` with the fixed notch at each frequency of ``w``.
+
+    Returns
+    -------
+    list of LoopModes
+        One per frequency, in order; at most :data:`MAX_SWEEP` frequencies.
+    """
+    if len(w) > MAX_SWEEP:
+        raise ScenarioError(f"stability: at most {MAX_SWEEP} notch frequencies per sweep, "
+                            f"got {len(w)}")
+    loops = [dataclasses.replace(with_notch(strategy, float(x), placement),
+                                 name=f"{strategy.name} @ {float(x):g}") for x in w]
+    # in batches of 32 loops (some 2600 rows): bounded memory for long sweeps
+    return [m for k in range(0, len(loops), 32) for m in linearise(scenario, loops[k:k + 32])]
 
 
 def final_notch_modes(scenario: Scenario, final_omega_hat: np.ndarray) -> list[LoopModes]:
@@ -244,7 +291,7 @@ def final_notch_modes(scenario: Scenario, final_omega_hat: np.ndarray) -> list[L
 
 
 def format_modes(modes: Sequence[LoopModes]) -> str:
-    """A plain-text table: one line per analysed loop."""
+    """Return a plain-text table, one line per analysed loop."""
     lines = [f"{'strategy':28s} {'notch rad/s':>14s} {'place':>5s} {'growth 1/s':>11s} "
              f"{'freq rad/s':>10s} {'damping':>8s}  verdict"]
     for m in modes:

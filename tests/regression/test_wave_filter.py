@@ -91,7 +91,8 @@ def test_extreme_ice_selective_stays_bounded_non_selective_is_worse(extreme):
 
 def test_extreme_ice_non_selective_notch_stays_where_the_loop_is_stable(extreme):
     """Why our non-selective filters do not go unstable under the extreme ice (Table
-    6.3.3, docs/validation.md): the trackers never take the notch down to where the
+    6.3.3, docs/validation.md): neither the lowest surge estimate (the one logged) in all
+    three DOFs nor the final per-DOF estimates take the notch down to where the
     linearised loop is unstable, though Algorithm 6.1's lower bound 0.3 rad/s lies there."""
     scn, r, final = extreme
     for name in ("non-selective pre", "non-selective post"):

@@ -39,33 +39,42 @@ def _peaks_growth(t: np.ndarray, x: np.ndarray, t0: float, t1: float) -> tuple[f
     return float(rate), float(np.pi / np.mean(np.diff(t[z])))
 
 
-def test_a_notch_too_low_grows_in_the_simulation_as_the_eigenvalues_say(ch6):
+@pytest.mark.parametrize(("placement", "w"), [("pre", 0.3), ("post", 0.2)])
+def test_a_notch_too_low_grows_in_the_simulation_as_the_eigenvalues_say(ch6, placement, w):
     """Eigenvalues of the linearised step against a run of the nonlinear loop: a small
-    impact excites the loop with the notch at 0.3 rad/s before the controller; the
-    oscillation must grow at the predicted rate and frequency while it is small."""
-    notch = dataclasses.replace(sb.with_notch(_aff(ch6), 0.3, "pre"), name="notch 0.3")
+    impact excites the loop with the notch below its floor; while the oscillation is
+    small (thrust well inside its limits) each DOF must grow at the rate and frequency
+    of one of the predicted oscillating modes, the fastest at the predicted growth rate."""
+    notch = dataclasses.replace(sb.with_notch(_aff(ch6), w, placement), name="notch")
     scn = dataclasses.replace(
         ch6, waves=dataclasses.replace(ch6.waves, enabled=False), strategies=(notch,),
         ice=IceSpec(step=StepIceSpec(enabled=True, force=1e3, angle_deg=30.0,
                                      point=(20.0, 0.0), time=20.0)))
     (modes,) = sb.linearise(scn, [notch])
     assert not modes.stable
-    r = simulate([Row(scn, notch, 1)], log=True)
-    log = r.log[0]
+    log = simulate([Row(scn, notch, 1)], log=True).log[0]
     t = log[:, 0]
+    limit = np.minimum(np.abs(ch6.actuator.tau_max), np.abs(ch6.actuator.tau_min))
+    assert (np.abs(log[t <= 590.0, 13:16]).max(axis=0) < 0.25 * limit).all()
+    osc = modes.s[modes.s.imag > 0]
     rates = []
     for col in (1, 2):  # north, east deviation from the reference
         rate, freq = _peaks_growth(t, log[:, col] - log[:, col + 6], 150.0, 590.0)
+        k = np.argmin(np.abs(osc.real - rate))
+        assert rate == pytest.approx(osc[k].real, rel=0.01)
+        assert freq == pytest.approx(osc[k].imag, rel=0.002)
         rates.append(rate)
-        # the oscillating modes of the linearisation all lie near this frequency
-        assert freq == pytest.approx(modes.frequency, rel=0.02)
-    # the fastest-growing DOF grows at the predicted rate (small: no saturation yet)
-    assert np.abs(log[:, 13:16]).max(axis=0)[0] < 0.5 * ch6.actuator.tau_max[0]
-    assert max(rates) == pytest.approx(modes.growth_rate, rel=0.1)
-    # and every measured rate is one of the predicted ones
-    predicted = modes.s[modes.s.imag != 0].real
-    for rate in rates:
-        assert np.min(np.abs(predicted - rate)) < 0.1 * modes.growth_rate
+    assert max(rates) == pytest.approx(modes.growth_rate, rel=0.01)
+
+
+def test_an_integrator_that_feeds_nothing_back_is_not_a_mode(ch6):
+    """With Ki = 0 the integrator still integrates but acts on nothing: a PD loop is
+    judged by its own eigenvalues, not by the integrator's 1."""
+    aff = _aff(ch6)
+    pd = dataclasses.replace(aff, pid=dataclasses.replace(aff.pid, ki_wn=0.0))
+    (m,) = sb.linearise(ch6, [pd])
+    assert m.stable
+    assert np.all(np.abs(m.s) > 1e-6)
 
 
 def test_the_thesis_loops_without_a_filter_are_stable():
@@ -108,6 +117,11 @@ def test_refusals_name_what_is_wrong(ch6):
     for bad in (0.0, float("nan"), (0.5, 0.5)):
         with pytest.raises(ScenarioError, match="notch frequency must be > 0"):
             sb.with_notch(tracked, bad)
+    with pytest.raises(ScenarioError, match="Nyquist"):
+        sb.linearise(ch6, [sb.with_notch(tracked, np.pi / ch6.dt)])
+    with pytest.raises(ScenarioError, match="tau_min < 0 < tau_max"):
+        sb.linearise(dataclasses.replace(ch6, actuator=dataclasses.replace(
+            ch6.actuator, tau_min=(0.0, -1e5, -1e7))), [_aff(ch6)])
     with pytest.raises(ScenarioError, match="placement"):
         sb.with_notch(tracked, 0.5, "middle")
     mt = load_scenario(SCENARIOS / "mt_case1_sideways.toml")
@@ -120,8 +134,20 @@ def test_cli_sweep_and_its_errors(capsys):
     assert main(["stability", path, "--strategy", "AFF", "--sweep", "0.3:0.6:4"]) == 0
     out = capsys.readouterr().out
     assert "unstable with the notch at 0.4, stable at 0.5 rad/s" in out
-    assert main(["stability", path, "--sweep", "0.6:0.3:4"]) == 2
-    assert "--sweep: need 0 < LO < HI" in capsys.readouterr().err
+    for bad in ("0.6:0.3:4", "0.3:0.6:1", "0.3:0.6:100000", "0.3:inf:4"):
+        assert main(["stability", path, "--sweep", bad]) == 2
+        assert "--sweep: need 0 < LO < HI" in capsys.readouterr().err
+    assert main(["stability", path, "--sweep", "0.3:0.6", "--strategy", "AFF"]) == 2
+    assert "expected LO:HI:N" in capsys.readouterr().err
+    assert main(["stability", path, "--sweep", "0.3:0.6:4", "--notch", "0.5"]) == 2
+    assert "exclude each other" in capsys.readouterr().err
+    assert main(["stability", path, "--placement", "pre"]) == 2
+    assert "--placement needs --notch or --sweep" in capsys.readouterr().err
+    assert main(["stability", path, "--notch", "-1"]) == 2
+    assert "notch frequency must be > 0" in capsys.readouterr().err
+    # a late t_init changes nothing: the analysis puts the filter in the loop from step 0
+    assert main(["stability", path, "--notch", "0.4", "--set", "wave_filter.t_init=1e20"]) == 0
+    assert "UNSTABLE" in capsys.readouterr().out
     assert main(["stability", path, "--strategy", "nope"]) == 2
     assert "no strategy 'nope'" in capsys.readouterr().err
     assert main(["stability", path]) == 2  # tracked filters need --notch
