@@ -43,6 +43,9 @@ REASON_ON = 0
 REASON_BEFORE_INIT = 1
 REASON_DISTURBANCE = 2
 REASON_DISABLED = 3
+#: Set by the closed loop, not by this switch: the tracked notch is below the loop's
+#: stability floor (``wave_filter.stability_guard``, docs/wave_filter.md).
+REASON_BELOW_FLOOR = 4
 
 # Configuration layout ------------------------------------------------------------------
 C_TRIGGER = 0  # TRIGGER_JERK or TRIGGER_THRUST
@@ -127,7 +130,7 @@ def selective_init(cfg: np.ndarray) -> np.ndarray:
 @nb.njit(cache=True, inline="always", fastmath=False)  # one load; a call in the loop
 def selective_reason(state: np.ndarray) -> int:
     """Reason code of the last :func:`selective_step`: 0 on, 1 before t_init, 2 settling,
-    3 disabled."""
+    3 disabled (the loop adds 4, notch below the stability floor)."""
     return int(state[S_REASON])
 
 

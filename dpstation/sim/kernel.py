@@ -46,7 +46,12 @@ from dpstation.signal.filters import (
     notch_tv_gains,
     notch_tv_step_k,
 )
-from dpstation.signal.selective import S_JERK, selective_reason, selective_step
+from dpstation.signal.selective import (
+    REASON_BELOW_FLOOR,
+    S_JERK,
+    selective_reason,
+    selective_step,
+)
 from dpstation.signal.tracker import tracker_step
 
 #: Columns of the per-sample log written by the kernel.
@@ -134,6 +139,7 @@ class Params(NamedTuple):
     wf_q: np.ndarray  # (n,) notch quality factor (6.6)
     wf_t_init: np.ndarray  # (n,) non-selective filters switch on at this time [s]
     wf_track_input: np.ndarray  # (n, 3) tracker input per DOF: 0 = position, 1 = w_hat
+    wf_floor: np.ndarray  # (n,) selective: off while a tracked notch is below this [rad/s]
     trk_cfg: np.ndarray  # (n, TRACKER_CFG_LEN)
     sel_cfg: np.ndarray  # (n, SELECTIVE_CFG_LEN)
     iso_c: np.ndarray  # (n, 5) high-pass biquad for the ISO metric
@@ -503,6 +509,7 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp,  # noqa: C901
     wf_zeta, wf_q, wf_t_init, wf_track_input = (p.wf_zeta[i], p.wf_q[i], p.wf_t_init[i],
                                                 p.wf_track_input[i])
     trk_cfg, sel_cfg, div_limit = p.trk_cfg[i], p.sel_cfg[i], p.div_limit[i]
+    wf_floor = p.wf_floor[i]
     wf_c = 1.0 / wf_q - 2.0 * wf_zeta if wf_enabled != 0 else 0.0  # h_n3 (6.6): 1 - wf_c bp
     wf_w_hat = wf_enabled != 0 and (wf_track_input[0] != 0.0 or wf_track_input[1] != 0.0
                                     or wf_track_input[2] != 0.0)  # a tracker needs w_hat
@@ -652,6 +659,11 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp,  # noqa: C901
             if wf_selective != 0:
                 on = sw
                 wf_reason = selective_reason(sel)
+                # stability guard: a notch below the loop's floor would destabilise it
+                if on > 0.0 and (omega_hat[0] < wf_floor or omega_hat[1] < wf_floor
+                                 or omega_hat[2] < wf_floor):
+                    on = 0.0
+                    wf_reason = REASON_BELOW_FLOOR
             else:
                 on = 1.0 if t >= wf_t_init else 0.0
                 wf_reason = 0 if on > 0.0 else 1

@@ -47,7 +47,8 @@ PLACEMENTS = ("pre", "post")
 SPEEDS_MAX = 50.0
 MAX_SETPOINT_OFFSET = 1000.0  # m from the origin
 IMPACT_LEAD = 10.0  # s between an injected impact being "seen" and hitting
-REASONS = {0: "", 1: "initialising", 2: "disturbance detected", 3: "disabled"}
+REASONS = {0: "", 1: "initialising", 2: "disturbance detected", 3: "disabled",
+           4: "notch below the stability floor"}
 #: Tracked mode: floes predicted to give a smaller impulse are not acted on [N s], whatever
 #: the strategy's ``min_impulse`` says. Small floes of a drifting field hit all the time;
 #: pulsing for each makes it worse (docs/predictive.md, "Tracked mode").

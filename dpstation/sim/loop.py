@@ -7,6 +7,7 @@ runs need no full trace unless a log is asked for, and returns per-row metrics.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -24,7 +25,13 @@ from dpstation.model.vessel import D_THESIS, M_THESIS
 from dpstation.signal.selective import make_selective_cfg, selective_init
 from dpstation.signal.tracker import make_tracker_cfg, tracker_init
 from dpstation.sim import kernel
-from dpstation.sim.scenario import DEG, THRUSTER_NAMES, Scenario, StrategySpec
+from dpstation.sim.scenario import (
+    DEG,
+    THRUSTER_NAMES,
+    PredictiveSpec,
+    Scenario,
+    StrategySpec,
+)
 
 
 @dataclass(frozen=True)
@@ -191,6 +198,7 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
         wf_w_fixed=np.array(wf.w_fixed), wf_zeta=np.array(wf.zeta), wf_q=np.array(wf.q),
         wf_t_init=np.array(wf.t_init),
         wf_track_input=np.array([track_in, track_in, 0.0]),  # yaw: no yaw acceleration
+        wf_floor=np.array(_stability_floor(s, st)),
         trk_cfg=trk_cfg, sel_cfg=sel_cfg,
         iso_c=tf_to_biquad([1.0, 0.0], [1.0, s.metrics.iso_highpass], dt),
         div_limit=np.array(s.metrics.divergence_limit),
@@ -198,6 +206,30 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
                            else 1.0 if s.actuator.allocation == "qp" else 2.0),
         thr_fail_t=fail_t, phi_v=phi_v, gam_v=gam_v,
     )
+
+
+def _stability_floor(s: Scenario, st: StrategySpec) -> float:
+    """The selective filter's stability floor [rad/s] (0: no guard), docs/wave_filter.md."""
+    wf = st.wave_filter
+    if wf.mode != "selective" or not wf.stability_guard or s.actuator.model != "generalized":
+        return 0.0
+    from dpstation.sim.stability import at_rest  # it builds rows of this module
+
+    # The floor depends on the loop alone, not on names, seed, duration, environment,
+    # predictive pulses or the other strategies: one computation per distinct loop (a
+    # sweep over the predictive pulse shares it).
+    loop_s = dataclasses.replace(at_rest(s), name="", title="", description="",
+                                 reference_table="", seed=0, duration=s.dt,
+                                 log_interval=s.dt, strategies=(), baseline="")
+    loop_st = dataclasses.replace(st, name="", predictive=PredictiveSpec())
+    return _floor_of(loop_s, loop_st)
+
+
+@lru_cache(maxsize=64)
+def _floor_of(s: Scenario, st: StrategySpec) -> float:
+    from dpstation.sim.stability import notch_floor
+
+    return notch_floor(s, st)
 
 
 def build_params(rows: Sequence[Row]) -> kernel.Params:

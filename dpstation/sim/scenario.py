@@ -255,6 +255,8 @@ class WaveFilterSpec:
     track_input: str = _f("position", choices=("position", "disturbance"),
                           doc="tracker input: total position, or w_hat = M a + D nu - tau")
     reset_period: float = _f(0.0, ge=0, doc="tracker restart period, 0 = never [s]")
+    stability_guard: bool = _f(True, doc="selective: off while a tracked notch is below the "
+                               "loop's stability floor (generalized actuator model)")
 
 
 @dataclass(frozen=True)

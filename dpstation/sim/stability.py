@@ -267,6 +267,35 @@ def notch_sweep(scenario: Scenario, strategy: StrategySpec, w: Sequence[float],
     return [m for k in range(0, len(loops), 32) for m in linearise(scenario, loops[k:k + 32])]
 
 
+def notch_floor(scenario: Scenario, strategy: StrategySpec, step: float = 0.01) -> float:
+    """Stability floor of ``strategy``'s notch over the tracker's range [rad/s].
+
+    The loop is analysed with the notch at every multiple of ``step`` in the tracker's
+    output range ``[w_min, w_max]`` (Algorithm 6.1, step 6), in the strategy's
+    placement. Returns the lowest grid frequency from which on every grid frequency
+    gives a stable loop; 0.0 when all do (or when the loop is unstable without any
+    notch, so the notch is not what decides), ``inf`` when the top one does not.
+    The selective filter's guard holds the filter off while any DOF's tracked notch is
+    below it (stability in each DOF's notch frequency assumed monotone, as measured).
+    """
+    from dpstation.signal.tracker import C_W_MAX, C_W_MIN, make_tracker_cfg
+
+    cfg = make_tracker_cfg(reset_period=strategy.wave_filter.reset_period)
+    lo, hi = cfg[C_W_MIN], cfg[C_W_MAX]
+    plain = dataclasses.replace(strategy, wave_filter=dataclasses.replace(
+        strategy.wave_filter, mode="off"))
+    if not linearise(scenario, [plain])[0].stable:
+        return 0.0
+    grid = np.arange(math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9) + 1) * step
+    stable = [m.stable for m in notch_sweep(scenario, strategy, grid)]
+    if not stable[-1]:
+        return math.inf
+    k = len(stable)
+    while k > 0 and stable[k - 1]:
+        k -= 1
+    return 0.0 if k == 0 else float(grid[k])
+
+
 def final_notch_modes(scenario: Scenario, final_omega_hat: np.ndarray) -> list[LoopModes]:
     """The loop of each tracked-notch strategy with the notch where its trackers ended.
 

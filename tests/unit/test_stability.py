@@ -174,3 +174,54 @@ def test_run_reports_the_loop_at_the_trackers_final_notch(capsys, tmp_path):
         (line,) = [ln for ln in table if ln.startswith(m.name + " ")]
         assert line.endswith("stable" if m.stable else "UNSTABLE")
     assert any(not m.stable for m in modes if m.placement == "pre")
+
+
+def test_notch_floor_is_where_the_loop_turns_stable(ch6):
+    for st in ch6.strategies[3:]:  # selective pre, selective post
+        floor = sb.notch_floor(ch6, st)
+        below, at = sb.linearise(ch6, [sb.with_notch(st, floor - 0.01),
+                                       sb.with_notch(st, floor)])
+        assert at.stable and not below.stable
+
+
+@pytest.fixture(scope="module")
+def swell():
+    """ch6 waves only with a 0.4 rad/s swell: the tracked notch goes below the
+    pre-controller floor (0.45 rad/s) but not below the post-controller one (0.31)."""
+    def run(guard: bool):
+        scn = load_scenario(SCENARIOS / "ch6_waves_only.toml",
+                            ["waves.w0=0.4", f"wave_filter.stability_guard={str(guard).lower()}"])
+        r = simulate([Row(scn, st, scn.seed) for st in scn.strategies], log=True)
+        return scn, r
+    return run(True), run(False)
+
+
+def test_guard_holds_the_selective_filter_off_below_the_floor(swell):
+    (scn, r), _ = swell
+    names = r.names()
+    floors = {st.name: sb.notch_floor(scn, st) for st in scn.strategies[3:]}
+    for name in ("selective pre", "selective post"):
+        log = r.log[names.index(name)]
+        on, reason, om = log[:, 25], log[:, 26], log[:, 27]
+        assert (on[reason == 4] == 0).all()
+        assert (om[on == 1] >= floors[name]).all()  # the surge notch, the one logged
+    pre = r.log[names.index("selective pre")]
+    assert (pre[:, 26] == 4).mean() > 0.9  # held off nearly all the run, and says why
+    post = r.log[names.index("selective post")]
+    assert not (post[:, 26] == 4).any()
+
+
+def test_guard_keeps_the_loop_stable_where_the_unguarded_filter_is_not(swell):
+    (scn, guarded), (_, unguarded) = swell
+    names = guarded.names()
+    base, sel, adaptive = (names.index(n) for n in ("AFF", "selective pre", "pre-controller"))
+
+    def ise(r, i):
+        return r.ise[i].sum() / r.ise[base].sum()
+
+    assert ise(guarded, sel) < 1.1  # as good as unfiltered: the filter stayed out
+    assert ise(unguarded, sel) > 5.0  # the same switch without the guard: unstable
+    assert ise(guarded, adaptive) > 5.0  # the non-selective filter is never guarded
+    # the post-controller notch stays above its floor: the guard changes nothing there
+    post = names.index("selective post")
+    np.testing.assert_array_equal(guarded.log[post], unguarded.log[post])
