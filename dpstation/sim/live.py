@@ -17,6 +17,7 @@ oracle mode).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -28,7 +29,14 @@ from dpstation.environment.waves import discrete_wave_model, wave_spectrum_param
 from dpstation.link import messages as msg
 from dpstation.sim import kernel
 from dpstation.sim.alarms import AlarmBook
-from dpstation.sim.loop import build_params, copy_state, initial_state, rows_for, thruster_model
+from dpstation.sim.loop import (
+    build_params,
+    copy_state,
+    initial_state,
+    rows_for,
+    stability_floor,
+    thruster_model,
+)
 from dpstation.sim.scenario import DEG, THRUSTER_NAMES, Scenario, ScenarioError, load_scenario
 from dpstation.sim.sensing import IceSensing, SensingConfig
 from dpstation.sim.tracked import (
@@ -154,6 +162,20 @@ class LiveSim:
         tp, ap = thruster_model()
         self._tp_ap = (ap, tp)
 
+    def _update_floor(self) -> None:
+        """The stability guard's floor for the gains and filter now in the loop.
+
+        The selective filter's floor depends on the controller and the placement, both
+        of which the operator switches; computed on first use of a combination (about
+        half a second, cached), and only for the generalized actuator model.
+        """
+        st = self.scenario.strategies[self.strategy]
+        wf = dataclasses.replace(self.scenario.strategies[0].wave_filter,
+                                 mode=self.wave_filter_mode,
+                                 placement=self.wave_filter_placement)
+        self.params.wf_floor[0] = stability_floor(
+            self.scenario, dataclasses.replace(st, wave_filter=wf))
+
     @property
     def dt(self) -> float:
         return self.scenario.dt
@@ -262,6 +284,7 @@ class LiveSim:
             for f in STRATEGY_FIELDS:
                 getattr(p, f)[0] = getattr(self._all, f)[i]
             self.strategy = i
+            self._update_floor()
         elif isinstance(cmd, msg.SetWaveFilter):
             if cmd.mode not in WAVE_FILTER_MODES:
                 raise Refused(f"unknown wave filter mode {cmd.mode!r}; choose one of "
@@ -274,6 +297,7 @@ class LiveSim:
             p.wf_pre[0] = 1.0 if cmd.placement == "pre" else 0.0
             p.wf_post[0] = 1.0 - p.wf_pre[0]
             self.wave_filter_mode, self.wave_filter_placement = cmd.mode, cmd.placement
+            self._update_floor()
         elif isinstance(cmd, msg.SetPredictive):
             self.predictive = bool(cmd.enabled)
             self._schedule_predictive()
@@ -489,6 +513,10 @@ class LiveSim:
                         f"thrust saturated in {dof}")
         book.update("wf_off", self.wave_filter_mode == "selective" and s.wf_reason[0] == 2, t,
                     "info", "wave filter", "wave filter switched off by a disturbance")
+        book.update("wf_floor", self.wave_filter_mode == "selective" and s.wf_reason[0] == 4,
+                    t, "warning", "wave filter",
+                    f"wave filter held out: a tracked notch is below the stability floor "
+                    f"{p.wf_floor[0]:.2f} rad/s of this controller")
         pending = t < self._impact_t < math.inf
         book.update("impact", pending, t, "warning", "ice",
                     f"predicted ice impact at t = {self._impact_t:.0f} s" if pending else "")

@@ -198,7 +198,7 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
         wf_w_fixed=np.array(wf.w_fixed), wf_zeta=np.array(wf.zeta), wf_q=np.array(wf.q),
         wf_t_init=np.array(wf.t_init),
         wf_track_input=np.array([track_in, track_in, 0.0]),  # yaw: no yaw acceleration
-        wf_floor=np.array(_stability_floor(s, st)),
+        wf_floor=np.array(stability_floor(s, st)),
         trk_cfg=trk_cfg, sel_cfg=sel_cfg,
         iso_c=tf_to_biquad([1.0, 0.0], [1.0, s.metrics.iso_highpass], dt),
         div_limit=np.array(s.metrics.divergence_limit),
@@ -208,7 +208,7 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
     )
 
 
-def _stability_floor(s: Scenario, st: StrategySpec) -> float:
+def stability_floor(s: Scenario, st: StrategySpec) -> float:
     """The selective filter's stability floor [rad/s] (0: no guard), docs/wave_filter.md."""
     wf = st.wave_filter
     if wf.mode != "selective" or not wf.stability_guard or s.actuator.model != "generalized":

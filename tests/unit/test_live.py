@@ -146,3 +146,33 @@ def test_generalized_actuator_refuses_thruster_failure():
     sim = LiveSim(load_scenario(SCENARIOS / "case1_sideways.toml"))
     r = sim.handle(m.FailThruster(name="bow_tunnel"))
     assert not r.accepted and "generalized-force actuator" in r.reason
+
+
+def test_selective_filter_below_its_floor_is_held_out_and_says_why():
+    """In a 0.4 rad/s swell the tracked notch falls below the pre-controller floor: the
+    station's selective filter is held out (reason 4) with a warning; after the
+    controller, where the floor is lower, it comes back in and the warning clears."""
+    import dataclasses
+
+    from dpstation.sim.stability import notch_floor
+
+    scn = load_scenario(SCENARIOS / "ch6_waves_only.toml", ["waves.w0=0.4"])
+    sim = LiveSim(scn)
+    assert sim.params.wf_floor[0] == 0.0  # strategy 0 has no filter: no guard
+    assert sim.handle(m.SetWaveFilter(mode="selective", placement="pre")).accepted
+
+    def floor(placement):
+        wf = dataclasses.replace(scn.strategies[0].wave_filter, mode="selective",
+                                 placement=placement)
+        return notch_floor(scn, dataclasses.replace(scn.strategies[0], wave_filter=wf))
+
+    assert sim.params.wf_floor[0] == floor("pre") > 0.0
+    sim.step(int(300.0 / sim.dt))
+    assert sim.state.wf_reason[0] == 4 and sim.state.wf_on[0] == 0.0
+    warn = [a for a in sim.alarms().alarms if "stability floor" in a.text]
+    assert len(warn) == 1 and warn[0].active and warn[0].priority == "warning"
+    assert sim.handle(m.SetWaveFilter(mode="selective", placement="post")).accepted
+    assert sim.params.wf_floor[0] == floor("post") < floor("pre")
+    sim.step(int(20.0 / sim.dt))
+    assert sim.state.wf_reason[0] == 0 and sim.state.wf_on[0] == 1.0
+    assert not [a for a in sim.alarms().alarms if "stability floor" in a.text and a.active]
