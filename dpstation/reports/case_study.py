@@ -19,6 +19,7 @@ from dpstation.sim.loop import BatchResult, rows_for, simulate
 from dpstation.sim.metrics import StrategyMetrics, format_ratio_table, metrics_of, ratios
 from dpstation.sim.recorder import slug, write_log_csv
 from dpstation.sim.scenario import Scenario, to_dict
+from dpstation.sim.stability import final_notch_modes
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 SCENARIO_DIR = PACKAGE_ROOT / "scenarios"
@@ -132,9 +133,12 @@ def wave_filter_table(out: ScenarioOutput) -> str:
     """Ratios with/without filter next to Tables 6.2.1 and 6.3.1-6.3.3 (thesis in parentheses)."""
     ref = CHAPTER6_TABLES.get(out.scenario.name, {})
     base = next(m for m in out.metrics if m.name == out.scenario.baseline)
+    # the loop linearised with the notch where the trackers ended (docs/wave_filter.md)
+    at_end = {md.name: md for md in final_notch_modes(out.scenario,
+                                                      out.result.final_state.omega_hat)}
     lines = ["| filter | x ISE | y ISE | psi ISE | max pos err | tau_x ISO | tau_y ISO"
-             " | tau_N ISO |",
-             "|---|---|---|---|---|---|---|---|"]
+             " | tau_N ISO | final notch [rad/s], loop there |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for m in out.metrics:
         if m.name == out.scenario.baseline:
             continue
@@ -143,6 +147,9 @@ def wave_filter_table(out: ScenarioOutput) -> str:
         theirs = ref.get(m.name)
         cells = [f"{v:.3g}" + (f" ({theirs[j]:.3g})" if theirs else "")
                  for j, v in enumerate(ours)]
+        md = at_end.get(m.name)
+        cells.append("-" if md is None else "/".join(f"{w:.2f}" for w in md.notch)
+                     + (", stable" if md.stable else ", **unstable**"))
         flag = " **diverged**" if m.diverged else ""
         lines.append(f"| {m.name}{flag} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
