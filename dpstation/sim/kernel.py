@@ -183,7 +183,8 @@ class State(NamedTuple):
     trk: np.ndarray  # (n, 3, TRACKER_STATE_LEN) one tracker per DOF
     sel: np.ndarray  # (n, SELECTIVE_STATE_LEN)
     wf_on: np.ndarray  # (n,) filter in the loop this step (0/1)
-    wf_reason: np.ndarray  # (n,) int: 0 on, 1 initialising, 2 disturbance, 3 disabled
+    wf_reason: np.ndarray  # (n,) int: 0 on, 1 initialising, 2 disturbance, 3 disabled,
+    #                        4 notch below the stability floor
     omega_hat: np.ndarray  # (n, 3) tracked wave frequency [rad/s]
     w_hat: np.ndarray  # (n, 3) disturbance estimate M a + D nu - tau (4.2), undelayed
     f_ext: np.ndarray  # (n, m) allocated extended thrust (allocation mode)
@@ -194,6 +195,12 @@ class State(NamedTuple):
     thr_dforce: np.ndarray  # (n, n_thr) thrust demand [N]
     thr_dangle: np.ndarray  # (n, n_thr) angle demand [rad]
     thr_mask: np.ndarray  # (n, n_thr) 1 healthy, 0 failed
+
+
+#: Stability guard: once it holds the selective filter out, every tracked notch must be
+#: this far above the floor before the filter goes back in [rad/s] (two grid steps of
+#: ``stability.notch_floor``).
+WF_FLOOR_BAND = 0.02
 
 
 #: LLVM fast-math flags of the time loop: fused multiply-add ("contract") and
@@ -657,11 +664,14 @@ def _run_row(p, s, i, k0, nsteps, dt, log, log_every, ap, tp,  # noqa: C901
             omega_hat[2] = tracker_step(trk2, trk_cfg, x_trk[2], t, dt)
             sw = selective_step(sel, sel_cfg, acc_m, tau, t, dt)
             if wf_selective != 0:
+                # stability guard: a notch below the loop's floor would destabilise it;
+                # once held out, back in only above the floor plus a band (no toggling
+                # while an estimate hovers at the floor); NaN counts as below
+                lim = wf_floor + WF_FLOOR_BAND if wf_reason == REASON_BELOW_FLOOR else wf_floor
                 on = sw
                 wf_reason = selective_reason(sel)
-                # stability guard: a notch below the loop's floor would destabilise it
-                if on > 0.0 and (omega_hat[0] < wf_floor or omega_hat[1] < wf_floor
-                                 or omega_hat[2] < wf_floor):
+                if on > 0.0 and wf_floor > 0.0 and not (
+                        omega_hat[0] >= lim and omega_hat[1] >= lim and omega_hat[2] >= lim):
                     on = 0.0
                     wf_reason = REASON_BELOW_FLOOR
             else:

@@ -162,19 +162,22 @@ class LiveSim:
         tp, ap = thruster_model()
         self._tp_ap = (ap, tp)
 
-    def _update_floor(self) -> None:
-        """The stability guard's floor for the gains and filter now in the loop.
+    def _floor_for(self, strategy: int, mode: str, placement: str) -> float:
+        """The stability guard's floor for these gains and this filter [rad/s].
 
         The selective filter's floor depends on the controller and the placement, both
-        of which the operator switches; computed on first use of a combination (about
-        half a second, cached), and only for the generalized actuator model.
+        of which the operator switches; computed on first use of a combination (0.4-0.7
+        s, cached), and only for the generalized actuator model (0 otherwise). The
+        filter's other settings are those of the row in the loop (strategy 0's).
         """
-        st = self.scenario.strategies[self.strategy]
-        wf = dataclasses.replace(self.scenario.strategies[0].wave_filter,
-                                 mode=self.wave_filter_mode,
-                                 placement=self.wave_filter_placement)
-        self.params.wf_floor[0] = stability_floor(
-            self.scenario, dataclasses.replace(st, wave_filter=wf))
+        st = self.scenario.strategies[strategy]
+        wf = dataclasses.replace(self.scenario.strategies[0].wave_filter, mode=mode,
+                                 placement=placement)
+        try:
+            return stability_floor(self.scenario, dataclasses.replace(st, wave_filter=wf))
+        except (ScenarioError, ValueError, np.linalg.LinAlgError) as exc:
+            raise Refused(f"wave filter: the stability floor of this controller cannot be "
+                          f"computed ({exc})") from None
 
     @property
     def dt(self) -> float:
@@ -281,23 +284,25 @@ class LiveSim:
                 raise Refused(f"unknown controller mode {cmd.name!r}; choose one of "
                               f"{self.strategies}")
             i = self.strategies.index(cmd.name)
+            floor = self._floor_for(i, self.wave_filter_mode, self.wave_filter_placement)
             for f in STRATEGY_FIELDS:
                 getattr(p, f)[0] = getattr(self._all, f)[i]
+            p.wf_floor[0] = floor
             self.strategy = i
-            self._update_floor()
         elif isinstance(cmd, msg.SetWaveFilter):
             if cmd.mode not in WAVE_FILTER_MODES:
                 raise Refused(f"unknown wave filter mode {cmd.mode!r}; choose one of "
                               f"{list(WAVE_FILTER_MODES)}")
             if cmd.placement not in PLACEMENTS:
                 raise Refused(f"unknown placement {cmd.placement!r}; choose pre or post")
+            floor = self._floor_for(self.strategy, cmd.mode, cmd.placement)
+            p.wf_floor[0] = floor
             p.wf_enabled[0] = 0.0 if cmd.mode == "off" else 1.0
             p.wf_adaptive[0] = 1.0 if cmd.mode in ("adaptive", "selective") else 0.0
             p.wf_selective[0] = 1.0 if cmd.mode == "selective" else 0.0
             p.wf_pre[0] = 1.0 if cmd.placement == "pre" else 0.0
             p.wf_post[0] = 1.0 - p.wf_pre[0]
             self.wave_filter_mode, self.wave_filter_placement = cmd.mode, cmd.placement
-            self._update_floor()
         elif isinstance(cmd, msg.SetPredictive):
             self.predictive = bool(cmd.enabled)
             self._schedule_predictive()

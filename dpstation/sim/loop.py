@@ -210,14 +210,17 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
 
 def stability_floor(s: Scenario, st: StrategySpec) -> float:
     """The selective filter's stability floor [rad/s] (0: no guard), docs/wave_filter.md."""
-    wf = st.wave_filter
-    if wf.mode != "selective" or not wf.stability_guard or s.actuator.model != "generalized":
+    wf, act = st.wave_filter, s.actuator
+    if wf.mode != "selective" or not wf.stability_guard or act.model != "generalized":
         return 0.0
+    if not all(lo < 0.0 < hi for lo, hi in zip(act.tau_min, act.tau_max, strict=True)):
+        return 0.0  # a thrust limit at zero: no linearisation at rest, no guard
     from dpstation.sim.stability import at_rest  # it builds rows of this module
 
-    # The floor depends on the loop alone, not on names, seed, duration, environment,
-    # predictive pulses or the other strategies: one computation per distinct loop (a
-    # sweep over the predictive pulse shares it).
+    # The floor depends on the loop alone, not on names, seed, duration, predictive
+    # pulses or the other strategies: those are taken out of the cache key, so a sweep
+    # over the predictive pulse computes it once (at_rest also switches the environment
+    # off, but keeps its settings, so another sea state is another key).
     loop_s = dataclasses.replace(at_rest(s), name="", title="", description="",
                                  reference_table="", seed=0, duration=s.dt,
                                  log_interval=s.dt, strategies=(), baseline="")

@@ -257,6 +257,8 @@ class WaveFilterSpec:
     reset_period: float = _f(0.0, ge=0, doc="tracker restart period, 0 = never [s]")
     stability_guard: bool = _f(True, doc="selective: off while a tracked notch is below the "
                                "loop's stability floor (generalized actuator model)")
+    min_damping: float = _f(0.02, ge=0, le=0.5, doc="stability guard: least relative damping "
+                            "the notch may leave the loop's oscillating modes")
 
 
 @dataclass(frozen=True)

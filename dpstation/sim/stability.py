@@ -54,6 +54,10 @@ STEP = 1e-6
 #: that small decays faster than ln(1e9) / (L dt), over 100 1/s at dt = 0.05.
 MU_NEGLIGIBLE = 1e-9
 
+#: Modes with |Im s| above this [rad/s] count as oscillating (the slow real modes of the
+#: integral action do not).
+OSCILLATING = 1e-3
+
 #: Most notch frequencies one sweep takes (each costs a batch of some 80 rows).
 MAX_SWEEP = 1000
 
@@ -96,6 +100,12 @@ class LoopModes:
     def frequency(self) -> float:
         """Frequency of the least stable mode [rad/s] (0 for a real one)."""
         return float(abs(self.s[0].imag))
+
+    @property
+    def oscillation_damping(self) -> float:
+        """Least relative damping ``-Re s / |s|`` over the oscillating modes (1 if none)."""
+        osc = self.s[np.abs(self.s.imag) > OSCILLATING]
+        return float(np.min(-osc.real / np.abs(osc))) if osc.size else 1.0
 
     @property
     def damping(self) -> float:
@@ -272,11 +282,19 @@ def notch_floor(scenario: Scenario, strategy: StrategySpec, step: float = 0.01) 
 
     The loop is analysed with the notch at every multiple of ``step`` in the tracker's
     output range ``[w_min, w_max]`` (Algorithm 6.1, step 6), in the strategy's
-    placement. Returns the lowest grid frequency from which on every grid frequency
-    gives a stable loop; 0.0 when all do (or when the loop is unstable without any
-    notch, so the notch is not what decides), ``inf`` when the top one does not.
-    The selective filter's guard holds the filter off while any DOF's tracked notch is
-    below it (stability in each DOF's notch frequency assumed monotone, as measured).
+    placement. A notch frequency passes when the loop is stable and its oscillating
+    modes keep a relative damping of at least ``wave_filter.min_damping`` (a margin:
+    at the bare stability limit the least damped mode decays over hours).
+
+    Returns
+    -------
+    float
+        The lowest grid frequency from which on every grid frequency passes; 0.0 when
+        all do, or when the loop without a notch does not pass either (then the notch
+        is not what decides); ``inf`` when the top of the range does not pass (the
+        guard then keeps the filter out for good). The selective filter's guard holds
+        the filter out while any DOF's tracked notch is below it (stability assumed
+        monotone in each DOF's notch frequency, as in every sweep we made).
     """
     from dpstation.signal.tracker import C_W_MAX, C_W_MIN, make_tracker_cfg
 
@@ -284,10 +302,15 @@ def notch_floor(scenario: Scenario, strategy: StrategySpec, step: float = 0.01) 
     lo, hi = cfg[C_W_MIN], cfg[C_W_MAX]
     plain = dataclasses.replace(strategy, wave_filter=dataclasses.replace(
         strategy.wave_filter, mode="off"))
-    if not linearise(scenario, [plain])[0].stable:
+    zeta = strategy.wave_filter.min_damping
+
+    def passes(m: LoopModes) -> bool:
+        return m.stable and m.oscillation_damping >= zeta
+
+    if not passes(linearise(scenario, [plain])[0]):
         return 0.0
     grid = np.arange(math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9) + 1) * step
-    stable = [m.stable for m in notch_sweep(scenario, strategy, grid)]
+    stable = [passes(m) for m in notch_sweep(scenario, strategy, grid)]
     if not stable[-1]:
         return math.inf
     k = len(stable)

@@ -149,14 +149,14 @@ def test_generalized_actuator_refuses_thruster_failure():
 
 
 def test_selective_filter_below_its_floor_is_held_out_and_says_why():
-    """In a 0.4 rad/s swell the tracked notch falls below the pre-controller floor: the
+    """In a 0.45 rad/s swell the tracked notch falls below the pre-controller floor: the
     station's selective filter is held out (reason 4) with a warning; after the
     controller, where the floor is lower, it comes back in and the warning clears."""
     import dataclasses
 
     from dpstation.sim.stability import notch_floor
 
-    scn = load_scenario(SCENARIOS / "ch6_waves_only.toml", ["waves.w0=0.4"])
+    scn = load_scenario(SCENARIOS / "ch6_waves_only.toml", ["waves.w0=0.45"])
     sim = LiveSim(scn)
     assert sim.params.wf_floor[0] == 0.0  # strategy 0 has no filter: no guard
     assert sim.handle(m.SetWaveFilter(mode="selective", placement="pre")).accepted
@@ -176,3 +176,17 @@ def test_selective_filter_below_its_floor_is_held_out_and_says_why():
     sim.step(int(20.0 / sim.dt))
     assert sim.state.wf_reason[0] == 0 and sim.state.wf_on[0] == 1.0
     assert not [a for a in sim.alarms().alarms if "stability floor" in a.text and a.active]
+
+
+def test_switching_controller_moves_the_guard_floor():
+    from dpstation.sim.loop import stability_floor
+
+    scn = load_scenario(SCENARIOS / "case4_varying_ice_selective.toml")
+    sim = LiveSim(scn)
+    floors = {s.name: stability_floor(scn, s) for s in scn.strategies}  # all selective
+    assert sim.params.wf_floor[0] == floors[scn.strategies[0].name]
+    for strategy in scn.strategies[::-1]:
+        assert sim.handle(m.SetStrategy(name=strategy.name)).accepted
+        assert sim.params.wf_floor[0] == floors[strategy.name]
+    assert sim.handle(m.SetWaveFilter(mode="adaptive", placement="pre")).accepted
+    assert sim.params.wf_floor[0] == 0.0  # the guard belongs to the selective filter

@@ -176,18 +176,55 @@ def test_run_reports_the_loop_at_the_trackers_final_notch(capsys, tmp_path):
     assert any(not m.stable for m in modes if m.placement == "pre")
 
 
-def test_notch_floor_is_where_the_loop_turns_stable(ch6):
+def test_notch_floor_is_where_the_loop_gets_its_damping_margin(ch6):
+    zeta = ch6.strategies[3].wave_filter.min_damping
+    assert zeta > 0
     for st in ch6.strategies[3:]:  # selective pre, selective post
         floor = sb.notch_floor(ch6, st)
-        below, at = sb.linearise(ch6, [sb.with_notch(st, floor - 0.01),
-                                       sb.with_notch(st, floor)])
-        assert at.stable and not below.stable
+        below, at, top = sb.linearise(ch6, [sb.with_notch(st, floor - 0.01),
+                                            sb.with_notch(st, floor), sb.with_notch(st, 1.3)])
+        assert at.stable and at.oscillation_damping >= zeta
+        assert not (below.stable and below.oscillation_damping >= zeta)
+        assert top.oscillation_damping > at.oscillation_damping
+        # without the margin the floor is the bare stability limit, lower
+        bare = dataclasses.replace(st, wave_filter=dataclasses.replace(
+            st.wave_filter, min_damping=0.0))
+        f0 = sb.notch_floor(ch6, bare)
+        assert f0 < floor
+        edge, ok = sb.linearise(ch6, [sb.with_notch(st, f0 - 0.01), sb.with_notch(st, f0)])
+        assert ok.stable and not edge.stable
+
+
+def test_guard_floor_follows_the_loop_not_its_name_or_pulse():
+    """loop.stability_floor: the floor of each selective Case 4 strategy, shared by
+    strategies that differ in name or predictive pulse only; none without a guard, with
+    the thruster model or with a thrust limit at zero."""
+    from dpstation.sim.loop import stability_floor
+
+    scn = load_scenario(SCENARIOS / "case4_varying_ice_selective.toml")
+    floors = [stability_floor(scn, st) for st in scn.strategies]
+    assert floors == [sb.notch_floor(scn, st) for st in scn.strategies]
+    assert len(set(floors)) == 3  # PID, AFF and AFF w/ error differ
+    st = scn.strategies[1]
+    renamed = dataclasses.replace(st, name="other", predictive=dataclasses.replace(
+        st.predictive, enabled=True, gamma_f=3.0))
+    assert stability_floor(scn, renamed) == floors[1]
+    off = dataclasses.replace(st, wave_filter=dataclasses.replace(
+        st.wave_filter, stability_guard=False))
+    assert stability_floor(scn, off) == 0.0
+    thr = dataclasses.replace(scn, actuator=dataclasses.replace(scn.actuator,
+                                                                model="thrusters"))
+    assert stability_floor(thr, st) == 0.0
+    zero = dataclasses.replace(scn, actuator=dataclasses.replace(
+        scn.actuator, tau_min=(0.0, -7e5, -2e7)))
+    assert stability_floor(zero, st) == 0.0
 
 
 @pytest.fixture(scope="module")
 def swell():
-    """ch6 waves only with a 0.4 rad/s swell: the tracked notch goes below the
-    pre-controller floor (0.45 rad/s) but not below the post-controller one (0.31)."""
+    """ch6 waves only with a 0.4 rad/s swell: the tracked notch goes well below the
+    pre-controller floor (0.51 rad/s) and stays mostly above the post-controller one
+    (0.36)."""
     def run(guard: bool):
         scn = load_scenario(SCENARIOS / "ch6_waves_only.toml",
                             ["waves.w0=0.4", f"wave_filter.stability_guard={str(guard).lower()}"])
@@ -208,7 +245,10 @@ def test_guard_holds_the_selective_filter_off_below_the_floor(swell):
     pre = r.log[names.index("selective pre")]
     assert (pre[:, 26] == 4).mean() > 0.9  # held off nearly all the run, and says why
     post = r.log[names.index("selective post")]
-    assert not (post[:, 26] == 4).any()
+    assert (post[:, 26] == 4).mean() < 0.05
+    # the band: back in only well above the floor, so few toggles
+    for log in (pre, post):
+        assert np.count_nonzero(np.diff(log[:, 25])) <= 5
 
 
 def test_guard_keeps_the_loop_stable_where_the_unguarded_filter_is_not(swell):
@@ -222,6 +262,7 @@ def test_guard_keeps_the_loop_stable_where_the_unguarded_filter_is_not(swell):
     assert ise(guarded, sel) < 1.1  # as good as unfiltered: the filter stayed out
     assert ise(unguarded, sel) > 5.0  # the same switch without the guard: unstable
     assert ise(guarded, adaptive) > 5.0  # the non-selective filter is never guarded
-    # the post-controller notch stays above its floor: the guard changes nothing there
+    # the post-controller notch stays above its floor nearly all the time: the guard
+    # changes little there
     post = names.index("selective post")
-    np.testing.assert_array_equal(guarded.log[post], unguarded.log[post])
+    assert ise(guarded, post) == pytest.approx(ise(unguarded, post), rel=0.1)
