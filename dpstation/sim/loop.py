@@ -210,12 +210,13 @@ def _params_of(s: Scenario, st: StrategySpec) -> dict[str, np.ndarray]:
 
 def stability_floor(s: Scenario, st: StrategySpec) -> float:
     """The selective filter's stability floor [rad/s] (0: no guard), docs/wave_filter.md."""
-    wf, act = st.wave_filter, s.actuator
-    if wf.mode != "selective" or not wf.stability_guard or act.model != "generalized":
+    wf = st.wave_filter
+    if wf.mode != "selective" or not wf.stability_guard:
         return 0.0
-    if not all(lo < 0.0 < hi for lo, hi in zip(act.tau_min, act.tau_max, strict=True)):
-        return 0.0  # a thrust limit at zero: no linearisation at rest, no guard
-    from dpstation.sim.stability import at_rest  # it builds rows of this module
+    from dpstation.sim.stability import at_rest, not_linearisable  # it uses this module
+
+    if not_linearisable(s):  # e.g. the per-thruster model: no guard
+        return 0.0
 
     # The floor depends on the loop alone, not on names, seed, duration, predictive
     # pulses or the other strategies: those are taken out of the cache key, so a sweep

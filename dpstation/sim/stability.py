@@ -10,15 +10,15 @@ eigenvalues of the resulting map.
 
 Method. With the environment, sensor noise and predictive pulses off and the vessel
 at rest at the origin (heading 0, setpoint 0) the step ``x[k+1] = F(x[k])`` is smooth,
-``F(0) = 0``, and every nonlinearity (cubic stiffness and damping, Coriolis-free rigid
-body, heading rotations, saturation far away) is flat to first order. The AFF delay
+``F(0) = 0``, and every nonlinearity (cubic stiffness and damping, heading rotations,
+saturation far away) is flat to first order. The AFF delay
 line is a ring indexed by ``k mod L``, so the map is periodic with period ``L`` (its
 length); we take the Jacobian ``J`` of ``L`` steps by forward differences (the map is
 linear to rounding at a perturbation of 1e-6 in SI units, see the tests) and report
 the continuous-equivalent eigenvalues ``s = log(mu) / (L dt)`` of ``J``. The loop is
-asymptotically stable when every ``Re s < 0``. Coordinates the step leaves untouched
-(e.g. the pre-controller notch states when the notch is after the controller) are
-dropped: they would add eigenvalues 1 that belong to no loop.
+asymptotically stable when every ``Re s < 0``. Coordinates that act on nothing or that
+nothing acts on (e.g. the pre-controller notch states when the notch is after the
+controller) are dropped: they would add eigenvalues 1 that belong to no loop.
 """
 
 from __future__ import annotations
@@ -114,20 +114,27 @@ class LoopModes:
         return float(-s0.real / abs(s0)) if abs(s0) > 0 else 1.0
 
 
+def not_linearisable(scenario: Scenario) -> str:
+    """Why ``scenario``'s loop has no linearisation at rest; ``""`` if it has one."""
+    act = scenario.actuator
+    if act.model != "generalized":
+        return ("needs actuator.model = \"generalized\" (the per-thruster model's "
+                "reversal logic at zero thrust has no linearisation at rest)")
+    if not all(lo < 0.0 < hi for lo, hi in zip(act.tau_min, act.tau_max, strict=True)):
+        return ("needs actuator.tau_min < 0 < tau_max in every DOF (a thrust limit at "
+                "zero has no linearisation at rest)")
+    return ""
+
+
 def at_rest(scenario: Scenario) -> Scenario:
     """``scenario`` with the environment, sensor noise and setpoint taken away.
 
     What is left is the loop itself: vessel, thruster lag, reference model at rest,
     controller, AFF delay line and filters.
     """
-    if scenario.actuator.model != "generalized":
-        raise ScenarioError(
-            "stability: needs actuator.model = \"generalized\" (the per-thruster model's "
-            "reversal logic at zero thrust has no linearisation at rest)")
-    if not all(lo < 0.0 < hi for lo, hi in zip(scenario.actuator.tau_min,
-                                                scenario.actuator.tau_max, strict=True)):
-        raise ScenarioError("stability: needs actuator.tau_min < 0 < tau_max in every DOF "
-                            "(a thrust limit at zero has no linearisation at rest)")
+    why = not_linearisable(scenario)
+    if why:
+        raise ScenarioError(f"stability: {why}")
     rest = dataclasses.replace
     return rest(
         scenario,
@@ -198,7 +205,6 @@ def linearise(scenario: Scenario, strategies: Sequence[StrategySpec]) -> list[Lo
                 f"stability: strategy {st.name!r} tracks its notch "
                 f"(wave_filter.mode = {st.wave_filter.mode!r}); fix it with a notch "
                 "frequency (--notch) to analyse the loop it makes there")
-    for st in strategies:
         w_top = max(st.wave_filter.w_fixed)
         if st.wave_filter.mode == "notch" and w_top * scn.dt >= math.pi:
             raise ScenarioError(
@@ -310,11 +316,11 @@ def notch_floor(scenario: Scenario, strategy: StrategySpec, step: float = 0.01) 
     if not passes(linearise(scenario, [plain])[0]):
         return 0.0
     grid = np.arange(math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9) + 1) * step
-    stable = [passes(m) for m in notch_sweep(scenario, strategy, grid)]
-    if not stable[-1]:
+    ok = [passes(m) for m in notch_sweep(scenario, strategy, grid)]
+    if not ok[-1]:
         return math.inf
-    k = len(stable)
-    while k > 0 and stable[k - 1]:
+    k = len(ok)
+    while k > 0 and ok[k - 1]:
         k -= 1
     return 0.0 if k == 0 else float(grid[k])
 
@@ -331,9 +337,9 @@ def final_notch_modes(scenario: Scenario, final_omega_hat: np.ndarray) -> list[L
     Returns
     -------
     One :class:`LoopModes` per strategy with an adaptive or selective filter and finite
-    estimates; none for the per-thruster actuator model (not linearisable at rest).
+    estimates; none when the loop is not linearisable at rest (:func:`not_linearisable`).
     """
-    if scenario.actuator.model != "generalized":
+    if not_linearisable(scenario):
         return []
     loops = [dataclasses.replace(with_notch(st, final_omega_hat[i]), name=st.name)
              for i, st in enumerate(scenario.strategies)
